@@ -1,0 +1,30 @@
+# Two entry points for a fresh machine: `make demo` (the paper experiment) and `make test`.
+# Both create .venv on first use. DDS stays on loopback for everything started from here.
+SHELL := /bin/bash
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export ROS_DOMAIN_ID ?= 42
+export MPLBACKEND := Agg
+OUT ?= results
+
+.PHONY: demo test venv clean
+
+$(STAMP): setup.py setup.cfg package.xml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[ros,test]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/tsmc experiment --out $(OUT)
+
+test: $(STAMP)
+	$(PY) -m pytest -q test
+
+clean:
+	rm -rf $(VENV) build install log results

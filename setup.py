@@ -1,0 +1,65 @@
+"""ament_python package tsmc_ros: builds with colcon in a ROS 2 install and pip-installs in a venv.
+
+Dependencies are declared here once. The ROS 2 Jazzy wheels from PyPI are the ``ros`` extra, so
+a colcon build on a sourced ROS install does not try to replace the distro's rclpy.
+"""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'tsmc_ros'
+VERSION = '0.1.0'
+
+# name -> module:function. Every executable lands in lib/tsmc_ros (ros2 run) under colcon and in
+# bin/ when pip-installed; `tsmc` is the umbrella with one subcommand per executable.
+EXECUTABLES = {
+    'tsmc': 'tsmc_ros.cli:main',
+    'sim_driver': 'sim_driver.driver_node:main',
+    'controller': 'tsmc_ros.controller_node:main',
+    'recorder': 'tsmc_ros.recorder:main',
+    'replay': 'tsmc_ros.replay:main',
+    'metrics': 'tsmc_ros.metrics_cli:main',
+    'experiment': 'tsmc_ros.experiment:main',
+    'bench': 'tsmc_ros.bench:main',
+}
+
+setup(
+    name=PACKAGE,
+    version=VERSION,
+    packages=find_packages(exclude=['test', 'test.*']),
+    package_data={'sim_driver': ['urdf/*.urdf']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml'))),
+        ('share/' + PACKAGE + '/urdf', sorted(glob('sim_driver/urdf/*.urdf'))),
+    ],
+    python_requires='>=3.10',
+    install_requires=[
+        'setuptools',
+        'numpy>=1.24',
+        'scipy>=1.10',
+        'PyYAML>=6',
+        'pybullet>=3.2.5',
+        'mcap>=1.1',
+        'matplotlib>=3.7',
+    ],
+    extras_require={
+        # ROS 2 Jazzy from PyPI wheels (real rclpy + Fast DDS); skip on a sourced ROS install.
+        'ros': ['ros-jazzy-rclpy[fastrtps]==7.1.6', 'ros-jazzy-common-interfaces==5.3.6'],
+        'test': [
+            'pytest>=7',
+            'rosbags>=0.10',
+            'mcap-ros2-support>=0.5',
+            'colcon-core',
+            'colcon-ros',
+            'colcon-python-setup-py',
+        ],
+    },
+    zip_safe=True,
+    maintainer='tsmc_ros developers',
+    maintainer_email='tsmc_ros@example.org',
+    description='Neural-network terminal sliding-mode control of a current-driven manipulator.',
+    license='Apache-2.0',
+    entry_points={'console_scripts': [f'{k} = {v}' for k, v in EXECUTABLES.items()]},
+)

@@ -1,0 +1,68 @@
+"""Shared fixtures. DDS stays on loopback: every process and context started by the tests uses
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a domain id of its own test."""
+from __future__ import annotations
+
+import itertools
+import os
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.pop('ROS_STATIC_PEERS', None)
+os.environ.setdefault('MPLBACKEND', 'Agg')
+
+ROOT = Path(__file__).resolve().parent.parent
+# Domain ids 1..100, different per test and per pytest process, so that concurrent runs on one
+# machine (CI and a developer) do not see each other.
+_domains = itertools.count((os.getpid() * 7) % 100)
+
+
+def _next_domain() -> int:
+    return 1 + next(_domains) % 100
+
+
+@pytest.fixture
+def domain_id() -> int:
+    """A DDS domain id of this test alone."""
+    return _next_domain()
+
+
+@pytest.fixture
+def ros_env(domain_id: int) -> dict[str, str]:
+    """Environment for subprocesses of this test: loopback DDS, this test's domain."""
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+@pytest.fixture
+def ros_context(domain_id: int) -> Iterator[object]:
+    """A real rclpy context on this test's domain, shut down afterwards."""
+    import rclpy
+    from rclpy.context import Context
+
+    os.environ['ROS_DOMAIN_ID'] = str(domain_id)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    try:
+        yield ctx
+    finally:
+        if ctx.ok():
+            rclpy.shutdown(context=ctx)
+
+
+def tsmc_cmd(*args: str) -> list[str]:
+    """Command line running ``tsmc <args>`` with this interpreter (no PATH dependence)."""
+    return [sys.executable, '-m', 'tsmc_ros.cli', *args]
+
+
+def start(args: list[str], env: dict[str, str], **kw: object) -> subprocess.Popen[str]:
+    """Start a process with its output captured as text."""
+    return subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, **kw)  # type: ignore[call-overload]

@@ -1,0 +1,59 @@
+"""``tsmc``: one umbrella command for every executable of the package (pip installs).
+
+``tsmc sim-driver --ros-args -p mode:=realtime`` runs exactly what
+``ros2 run tsmc_ros sim_driver --ros-args -p mode:=realtime`` runs: the arguments after the
+subcommand are passed through untouched.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+from typing import Callable
+
+# subcommand -> (module, function, one-line help). Other modules register here, nowhere else.
+SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
+    'sim-driver': ('sim_driver.driver_node', 'main', 'PyBullet arm with DC-motor drives (ROS node)'),
+    'controller': ('tsmc_ros.controller_node', 'main', 'TSMC / LSMC / PD controller (ROS node)'),
+    'recorder': ('tsmc_ros.recorder', 'main', 'record topics to a rosbag2 MCAP bag (ROS node)'),
+    'replay': ('tsmc_ros.replay', 'main', 'republish a bag with its original timing'),
+    'metrics': ('tsmc_ros.metrics_cli', 'main', "the paper's indices and figures from bags"),
+    'experiment': ('tsmc_ros.experiment', 'main', "run the paper's Section IV experiment"),
+    'bench': ('tsmc_ros.bench', 'main', 'benchmarks of the loop against machine limits'),
+}
+
+
+def _usage() -> str:
+    width = max(map(len, SUBCOMMANDS))
+    lines = ['usage: tsmc <command> [args ...]', '', 'commands:']
+    lines += [f'  {name:<{width}}  {h}' for name, (_, _, h) in SUBCOMMANDS.items()]
+    lines += ['', "Node commands take ROS arguments as 'ros2 run' does: "
+              'tsmc controller --ros-args -p controller_type:=pd']
+    return '\n'.join(lines)
+
+
+def resolve(name: str) -> Callable[[list[str]], int | None]:
+    """Entry function of subcommand ``name`` (``sim_driver`` and ``sim-driver`` both work)."""
+    key = name.replace('_', '-')
+    if key not in SUBCOMMANDS:
+        raise KeyError(name)
+    module, func, _ = SUBCOMMANDS[key]
+    return getattr(importlib.import_module(module), func)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ('-h', '--help', 'help'):
+        print(_usage())
+        return 0 if argv else 2
+    try:
+        entry = resolve(argv[0])
+    except KeyError:
+        print(f"tsmc: unknown command '{argv[0]}'\n\n{_usage()}", file=sys.stderr)
+        return 2
+    sys.argv = [f'tsmc {argv[0]}', *argv[1:]]
+    rc = entry(argv[1:])
+    return int(rc or 0)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

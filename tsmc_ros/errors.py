@@ -1,0 +1,29 @@
+"""One error module for tsmc_ros: every error says what happened and what to do.
+
+Modelled on rosbags' error hierarchy: catch :class:`TsmcError` for anything this package raises.
+"""
+from __future__ import annotations
+
+
+class TsmcError(Exception):
+    """Base class of every error raised by tsmc_ros."""
+
+
+class ParameterError(TsmcError, ValueError):
+    """A parameter has an invalid value; the message names the parameter and the value."""
+
+
+class TrajectoryError(TsmcError, ValueError):
+    """A trajectory was rejected; the active trajectory is kept."""
+
+
+class PlantDivergedError(TsmcError, RuntimeError):
+    """The simulated plant produced a non-finite state."""
+
+
+class BagError(TsmcError):
+    """A bag could not be written or read (missing, empty, truncated, foreign)."""
+
+
+class NodeStartError(TsmcError, RuntimeError):
+    """A node or process of a run failed to start or died."""
