@@ -1,0 +1,132 @@
+"""Sliding manifolds of Section III-A (eq. 9-16), with the SPEC erratum on K1, K2.
+
+Notation (per joint i, arrays of shape (n,)):
+
+* e = q_d - q (rad), e_dot (rad/s).
+* Terminal manifold: S = e_dot + lambda(e), with the modified lambda of eq. 15:
+  lambda(e) = Lambda sig(e)^p for |e| > es, K1 e + K2 e |e| for |e| <= es, where
+  K1 = Lambda (2 - p) es^(p-1) and K2 = Lambda (p - 1) es^(p-2). The paper prints K1, K2 without
+  Lambda; only with it are lambda and lambda' continuous at |e| = es (Remark 1).
+* Linear manifold (LSMC baseline): S = e_dot + Lambda e.
+
+Both expose ``lam(e)`` and ``dlam(e)`` = d lambda / d e, so that
+q_r_dot = q_d_dot + lam(e) and q_r_ddot = q_d_ddot + dlam(e) * e_dot.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from fractions import Fraction
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tsmc_ros.errors import ParameterError
+
+Array = NDArray[np.float64]
+
+
+def sig(x: Array | float, a: float) -> Array:
+    """Odd power sig(x)^a = sign(x) |x|^a (the paper's x^p for p a ratio of odd integers)."""
+    x = np.asarray(x, dtype=float)
+    return np.sign(x) * np.abs(x) ** a
+
+
+def odd_ratio(value: object, name: str, *, upper: float = 1.0) -> Fraction:
+    """Validate ``value`` as p1/p2 with p1, p2 positive odd integers and 0 < p1/p2 < ``upper``.
+
+    ``value`` is ``[p1, p2]`` or a string ``"p1/p2"``. A float is refused: 0.714 is not 5/7, and
+    x^p is real for x < 0 only for odd ratios.
+    """
+    if isinstance(value, str) and '/' in value:
+        parts: list[object] = list(value.split('/'))
+    elif isinstance(value, (list, tuple, np.ndarray)) and len(value) == 2:
+        parts = list(value)
+    else:
+        raise ParameterError(f'{name} = {value!r}: give it as [p1, p2] (or "p1/p2") with p1, p2 '
+                             'positive odd integers, e.g. [5, 7]')
+    try:
+        num, den = (int(str(v)) for v in parts)
+    except ValueError as exc:
+        raise ParameterError(f'{name} = {value!r}: p1 and p2 must be integers') from exc
+    if num <= 0 or den <= 0 or num % 2 == 0 or den % 2 == 0:
+        raise ParameterError(f'{name} = {num}/{den}: p1 and p2 must be positive odd integers')
+    if not num / den < upper:
+        raise ParameterError(f'{name} = {num}/{den}: must be below {upper:g} (p2 > p1)')
+    return Fraction(num, den)
+
+
+def positive_vector(value: object, name: str, n: int) -> Array:
+    """``value`` as a float array of shape (n,): a scalar is broadcast; all finite and > 0."""
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.size == 1:
+        arr = np.full(n, float(arr[0]))
+    if arr.shape != (n,):
+        raise ParameterError(f'{name} = {value!r}: expected a scalar or {n} values, got {arr.size}')
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0.0):
+        raise ParameterError(f'{name} = {value!r}: every value must be finite and > 0')
+    return arr
+
+
+@dataclass(frozen=True)
+class TerminalManifold:
+    """Modified terminal sliding manifold (eq. 14-16, erratum applied).
+
+    Attributes:
+        Lambda: diagonal of Lambda, shape (n,), 1/s^(1-p) scaled (rad^(1-p)/s).
+        p: exponent p1/p2 in (1/2, 1).
+        es: switching threshold es_i (rad), shape (n,).
+    """
+
+    Lambda: Array
+    p: float
+    es: Array
+
+    @property
+    def K1(self) -> Array:
+        """K1 = Lambda (2 - p) es^(p-1)."""
+        return self.Lambda * (2.0 - self.p) * self.es ** (self.p - 1.0)
+
+    @property
+    def K2(self) -> Array:
+        """K2 = Lambda (p - 1) es^(p-2)."""
+        return self.Lambda * (self.p - 1.0) * self.es ** (self.p - 2.0)
+
+    def lam(self, e: Array) -> Array:
+        """lambda(e) (rad/s), shape (n,)."""
+        e = np.asarray(e, dtype=float)
+        a = np.abs(e)
+        inner = self.K1 * e + self.K2 * e * a
+        # np.where evaluates both branches; |e|^p is finite everywhere, so no warnings.
+        return np.where(a > self.es, self.Lambda * np.sign(e) * a ** self.p, inner)
+
+    def dlam(self, e: Array) -> Array:
+        """d lambda / d e (1/s), bounded by K1 at e = 0: the singularity-free q_r_ddot."""
+        e = np.asarray(e, dtype=float)
+        a = np.abs(e)
+        inner = self.K1 + 2.0 * self.K2 * a
+        outer = self.Lambda * self.p * np.maximum(a, self.es) ** (self.p - 1.0)
+        return np.where(a > self.es, outer, inner)
+
+
+@dataclass(frozen=True)
+class LinearManifold:
+    """Linear sliding manifold S = e_dot + Lambda e (LSMC baseline)."""
+
+    Lambda: Array
+
+    def lam(self, e: Array) -> Array:
+        return self.Lambda * np.asarray(e, dtype=float)
+
+    def dlam(self, e: Array) -> Array:
+        return np.array(self.Lambda, dtype=float, copy=True)
+
+
+def unmodified_terminal_qr_ddot(e: Array, e_dot: Array, Lambda: Array, p: float,
+                                q_d_ddot: Array) -> Array:
+    """q_r_ddot of the plain terminal manifold (eq. 9): q_d_ddot + p Lambda sig(e)^(p-1) e_dot.
+
+    Diverges as e -> 0 with e_dot != 0 (the singularity the modified manifold avoids). Kept for
+    the tests and for illustration only.
+    """
+    with np.errstate(divide='ignore', invalid='ignore'):
+        return q_d_ddot + p * Lambda * np.abs(e) ** (p - 1.0) * e_dot
