@@ -54,6 +54,7 @@ setup(
             'colcon-core',
             'colcon-ros',
             'colcon-python-setup-py',
+            'colcon-bash',
         ],
     },
     zip_safe=True,

@@ -1,0 +1,98 @@
+"""The package as users get it: colcon build (ros2 run layout), the `tsmc` CLI, pure core."""
+from __future__ import annotations
+
+import os
+import shutil
+import stat
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT
+
+EXECUTABLES = ('tsmc', 'sim_driver', 'controller', 'recorder', 'replay', 'metrics',
+               'experiment', 'bench')
+IGNORE = shutil.ignore_patterns('.venv', '.git', 'build', 'install', 'log', 'results',
+                                '__pycache__', '*.egg-info', '.pytest_cache')
+
+
+@pytest.fixture(scope='module')
+def colcon_ws(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    ws = tmp_path_factory.mktemp('colcon_ws')
+    shutil.copytree(ROOT, ws / 'src' / 'tsmc_ros', ignore=IGNORE)
+    colcon = Path(sys.executable).parent / 'colcon'
+    res = subprocess.run([str(colcon), 'build', '--base-paths', 'src'], cwd=ws,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    return ws
+
+
+def sourced(ws: Path, script: str) -> subprocess.CompletedProcess[str]:
+    env = {k: v for k, v in os.environ.items()
+           if k not in ('AMENT_PREFIX_PATH', 'COLCON_PREFIX_PATH', 'PYTHONPATH')}
+    return subprocess.run(['bash', '-c', f'source install/setup.bash && {script}'], cwd=ws,
+                          env=env, capture_output=True, text=True, timeout=60)
+
+
+def test_colcon_install_layout_for_ros2_run(colcon_ws: Path) -> None:
+    res = sourced(colcon_ws, f'{sys.executable} -c "from ament_index_python.packages import '
+                  'get_package_prefix, get_package_share_directory as s; '
+                  "print(get_package_prefix('tsmc_ros')); print(s('tsmc_ros'))\"")
+    assert res.returncode == 0, res.stderr
+    prefix, share = (Path(x) for x in res.stdout.split())
+    assert prefix == colcon_ws / 'install' / 'tsmc_ros'
+    for exe in EXECUTABLES:                        # what `ros2 run tsmc_ros <exe>` executes
+        path = prefix / 'lib' / 'tsmc_ros' / exe
+        assert path.is_file(), path
+        assert path.stat().st_mode & stat.S_IXUSR, f'{path} is not executable'
+    src_configs = sorted(p.name for p in (ROOT / 'config').glob('*.yaml'))
+    assert src_configs and sorted(p.name for p in (share / 'config').glob('*.yaml')) == src_configs
+    assert (share / 'package.xml').is_file()
+
+
+def test_colcon_executables_run_and_find_installed_config(colcon_ws: Path) -> None:
+    res = sourced(colcon_ws, 'install/tsmc_ros/lib/tsmc_ros/tsmc --help')
+    assert res.returncode == 0 and 'sim-driver' in res.stdout, res.stdout + res.stderr
+    res = sourced(colcon_ws, f'{sys.executable} -c "import tsmc_ros.config as c; '
+                  "print(c.config_dir()); print(c.load_params(c.config_path('tsmc'))"
+                  "['controller_type'])\"")
+    assert res.returncode == 0, res.stderr
+    cfg, kind = res.stdout.split()
+    assert Path(cfg) == colcon_ws / 'install' / 'tsmc_ros' / 'share' / 'tsmc_ros' / 'config'
+    assert kind == 'tsmc'
+
+
+def test_tsmc_cli_lists_and_rejects() -> None:
+    from tsmc_ros.cli import SUBCOMMANDS, resolve
+    res = subprocess.run([sys.executable, '-m', 'tsmc_ros.cli', '--help'], capture_output=True,
+                         text=True, timeout=60)
+    assert res.returncode == 0
+    for name in SUBCOMMANDS:
+        assert name in res.stdout
+    res = subprocess.run([sys.executable, '-m', 'tsmc_ros.cli', 'no-such-thing'],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and "unknown command 'no-such-thing'" in res.stderr
+    assert resolve('sim_driver') is resolve('sim-driver')
+
+
+def test_console_scripts_installed_in_venv() -> None:
+    bindir = Path(sys.executable).parent
+    for exe in EXECUTABLES:
+        assert (bindir / exe).exists(), f'{exe} missing from {bindir}: reinstall with pip'
+
+
+def test_core_imports_no_rclpy() -> None:
+    """The numerical core and the plant model are pure: importing them loads no ROS module."""
+    code = ('import sys, importlib, pkgutil, tsmc_ros.core as c\n'
+            'mods = [m.name for m in pkgutil.iter_modules(c.__path__, "tsmc_ros.core.")]\n'
+            'mods += ["sim_driver.plant", "tsmc_ros.config", "tsmc_ros.topics", "tsmc_ros.errors"]\n'
+            'for m in mods: importlib.import_module(m)\n'
+            'bad = sorted(k for k in sys.modules if k.split(".")[0] in '
+            '("rclpy", "sensor_msgs", "std_msgs", "rosidl_runtime_py", "builtin_interfaces"))\n'
+            'print(len(mods), bad)\n')
+    res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    count, bad = res.stdout.split(' ', 1)
+    assert int(count) >= 8 and bad.strip() == '[]', res.stdout
