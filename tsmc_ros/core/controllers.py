@@ -13,6 +13,7 @@ Units: q (rad), q_dot (rad/s), S (rad/s), u (A, armature current).
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -225,15 +226,15 @@ class TSMC:
         m, n, x = self.params.manifold, self.n, self._x
         e = ref.q_d - q
         e_dot = ref.q_d_dot - q_dot
-        lam = m.lam(e)
+        lam, dlam = m.lam_dlam(e)
         S = e_dot + lam
         x[:n], x[n:2 * n] = q, q_dot
         x[2 * n:3 * n] = ref.q_d_dot + lam                 # q_r_dot
-        x[3 * n:] = ref.q_d_ddot + m.dlam(e) * e_dot       # q_r_ddot (bounded lambda')
+        x[3 * n:] = ref.q_d_ddot + dlam * e_dot            # q_r_ddot (bounded lambda')
         phi = self.net.phi(x)
         nn = self.net.output(phi)
         fb = self.params.K * sig(S, self.params.r)
-        norm = float(np.sqrt(S @ S))
+        norm = math.sqrt(float(S @ S))
         robust = self._rho * S / norm if norm > 0.0 else np.zeros(n)
         return ControlOutput(u=nn + fb + robust, e=e, e_dot=e_dot, S=S, nn=nn, feedback=fb,
                              robust=robust, w_norm=self.net.column_norms(), q_dot=q_dot, phi=phi)
@@ -264,7 +265,7 @@ class LSMC:
         phi = self.net.phi(x)
         nn = self.net.output(phi)
         fb = self.params.K * S
-        norm = float(np.sqrt(S @ S))
+        norm = math.sqrt(float(S @ S))
         robust = self.params.sigma * S / norm if norm > 0.0 else np.zeros(n)
         return ControlOutput(u=nn + fb + robust, e=e, e_dot=e_dot, S=S, nn=nn, feedback=fb,
                              robust=robust, w_norm=self.net.column_norms(), q_dot=q_dot, phi=phi)

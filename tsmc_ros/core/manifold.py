@@ -14,7 +14,7 @@ q_r_dot = q_d_dot + lam(e) and q_r_ddot = q_d_ddot + dlam(e) * e_dot.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from fractions import Fraction
 
 import numpy as np
@@ -81,31 +81,34 @@ class TerminalManifold:
     p: float
     es: Array
 
-    @property
-    def K1(self) -> Array:
-        """K1 = Lambda (2 - p) es^(p-1)."""
-        return self.Lambda * (2.0 - self.p) * self.es ** (self.p - 1.0)
+    def __post_init__(self) -> None:
+        # Constants of the quadratic branch, computed once (frozen dataclass: object.__setattr__).
+        object.__setattr__(self, 'K1', self.Lambda * (2.0 - self.p) * self.es ** (self.p - 1.0))
+        object.__setattr__(self, 'K2', self.Lambda * (self.p - 1.0) * self.es ** (self.p - 2.0))
 
-    @property
-    def K2(self) -> Array:
-        """K2 = Lambda (p - 1) es^(p-2)."""
-        return self.Lambda * (self.p - 1.0) * self.es ** (self.p - 2.0)
+    #: K1 = Lambda (2 - p) es^(p-1), shape (n,).
+    K1: Array = field(init=False, repr=False, compare=False)
+    #: K2 = Lambda (p - 1) es^(p-2), shape (n,).
+    K2: Array = field(init=False, repr=False, compare=False)
 
     def lam(self, e: Array) -> Array:
         """lambda(e) (rad/s), shape (n,)."""
-        e = np.asarray(e, dtype=float)
-        a = np.abs(e)
-        inner = self.K1 * e + self.K2 * e * a
-        # np.where evaluates both branches; |e|^p is finite everywhere, so no warnings.
-        return np.where(a > self.es, self.Lambda * np.sign(e) * a ** self.p, inner)
+        return self.lam_dlam(e)[0]
 
     def dlam(self, e: Array) -> Array:
         """d lambda / d e (1/s), bounded by K1 at e = 0: the singularity-free q_r_ddot."""
+        return self.lam_dlam(e)[1]
+
+    def lam_dlam(self, e: Array) -> tuple[Array, Array]:
+        """(lambda(e), lambda'(e)) in one pass (the 1 kHz path calls this)."""
         e = np.asarray(e, dtype=float)
         a = np.abs(e)
-        inner = self.K1 + 2.0 * self.K2 * a
-        outer = self.Lambda * self.p * np.maximum(a, self.es) ** (self.p - 1.0)
-        return np.where(a > self.es, outer, inner)
+        outer = a > self.es
+        am = np.maximum(a, self.es)          # keeps a^(p-1) finite in the unused branch
+        ap1 = am ** (self.p - 1.0)           # |e|^(p-1)
+        lam = np.where(outer, self.Lambda * ap1 * e, (self.K1 + self.K2 * a) * e)
+        dlam = np.where(outer, (self.Lambda * self.p) * ap1, self.K1 + 2.0 * self.K2 * a)
+        return lam, dlam
 
 
 @dataclass(frozen=True)
@@ -119,6 +122,9 @@ class LinearManifold:
 
     def dlam(self, e: Array) -> Array:
         return np.array(self.Lambda, dtype=float, copy=True)
+
+    def lam_dlam(self, e: Array) -> tuple[Array, Array]:
+        return self.lam(e), self.dlam(e)
 
 
 def unmodified_terminal_qr_ddot(e: Array, e_dot: Array, Lambda: Array, p: float,
