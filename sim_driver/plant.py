@@ -1,0 +1,488 @@
+"""Simulated test bed of SPEC section 2: a PyBullet arm driven by DC motors through harmonic drives.
+
+Pure (PyBullet + numpy, no rclpy). The driver node and the in-process experiment backend both use
+:class:`ArmPlant` through the same calls, so they produce the same floats for the same commands.
+
+Model (SPEC eq. 3-8, per joint, joint side; G = gear ratio, motor turns per joint turn):
+
+    (M(q) + G^2 Jm) q_ddot + C(q, q_dot) q_dot + g(q) + (B + G^2 Bm) q_dot + Fc(q_dot)
+        = G Kt i + tau_dist,          i = lag(sat(u)),   Fc(q_dot) = G fc_m tanh(q_dot / v_c)
+
+PyBullet knows M and h = C q_dot + g but has no rotor inertia. Each physics substep of length dt
+therefore solves for the acceleration itself,
+
+    (M + G^2 Jm + dt D) q_ddot* = G Kt i + tau_dist - F(q_dot) - h,
+    F = (B + G^2 Bm) q_dot + Fc(q_dot),   D = dF/dq_dot,
+
+and hands PyBullet tau = M q_ddot* + h in TORQUE_CONTROL, so PyBullet's own integrator produces
+exactly q_ddot*. The rotor inertia enters exactly (no one-step-delayed acceleration). The friction
+is linearly implicit (the dt D term): the smoothed Coulomb slope fc/v_c = 1000 N m s/rad makes an
+explicit friction step unstable at dt = 1 ms; with friction off, D = 0 and the solve is the plain
+(M + G^2 Jm)^-1 of SPEC section 2.
+
+Encoder: positions are whole counts times the resolution, y = rint((q + n) / res) * res with
+n ~ N(0, encoder_noise^2) (seeded; off by default).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import pybullet as pb
+from numpy.typing import NDArray
+
+from tsmc_ros.config import config_path, flatten, load_params
+from tsmc_ros.errors import ParameterError, PlantDivergedError
+from tsmc_ros.topics import JOINT_NAMES
+
+Vec = NDArray[np.float64]
+
+DEFAULT_URDF = Path(__file__).resolve().parent / 'urdf' / 'tsmc_arm.urdf'
+DISTURBANCE_TYPES = ('none', 'sine', 'step', 'pulse', 'noise')
+
+# Keys of config/sim_driver.yaml that belong to the driver node, not to the plant.
+DRIVER_KEYS = frozenset({
+    'mode', 'duration', 'seed', 'watchdog_timeout', 'lockstep_timeout', 'lockstep_retries',
+    'startup_timeout', 'wait_for_subscribers', 'deadline', 'publish_velocity',
+    'diagnostics_period', 'use_sim_time', 'start_type_description_service',
+})
+
+# Per-joint parameters: a scalar is broadcast to every joint.
+_PER_JOINT = ('torque_constant', 'rotor_inertia', 'motor_viscous', 'gear_ratio', 'joint_viscous',
+              'motor_coulomb', 'coulomb_velocity', 'current_limit', 'encoder_resolution',
+              'disturbance_amplitude', 'initial_position', 'initial_velocity')
+
+
+def _n3(x: float) -> tuple[float, ...]:
+    return (x, x, x)
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Parameters of the simulated arm (defaults = ``config/sim_driver.yaml``, SPEC section 2).
+
+    Per-joint values are tuples of length n = len(joint_names), joint side unless said otherwise.
+    """
+
+    urdf: str = ''                                   # '' = the shipped urdf/tsmc_arm.urdf
+    joint_names: tuple[str, ...] = JOINT_NAMES       # URDF revolute joints, in controller order
+    rate: float = 1000.0                             # control rate 1/T (Hz)
+    physics_dt: float = 1e-3                         # physics step dt (s); T/dt must be an integer
+    gravity: float = 9.81                            # m/s^2, along -z of the base
+    gui: bool = False                                # PyBullet GUI instead of DIRECT
+    torque_constant: tuple[float, ...] = _n3(0.0603)   # Kt (N m/A)
+    rotor_inertia: tuple[float, ...] = _n3(2.0e-5)     # Jm, rotor + wave generator (kg m^2)
+    motor_viscous: tuple[float, ...] = _n3(5.2e-6)     # Bm, motor side (N m s/rad)
+    gear_ratio: tuple[float, ...] = _n3(100.0)         # G, motor turns per joint turn
+    joint_viscous: tuple[float, ...] = _n3(0.3)        # B, joint side (N m s/rad)
+    motor_coulomb: tuple[float, ...] = _n3(0.01)       # fc_m, Coulomb at the motor (N m)
+    coulomb_velocity: tuple[float, ...] = _n3(1e-3)    # v_c, tanh smoothing at the joint (rad/s)
+    current_limit: tuple[float, ...] = _n3(5.0)        # i_max (A)
+    encoder_resolution: tuple[float, ...] = _n3(1.3e-4)  # rad per count at the joint
+    encoder_noise: float = 0.0                       # std of position noise before counting (rad)
+    payload_mass: float = 0.0                        # point mass at payload_link (kg)
+    payload_link: str = 'tool'
+    disturbance_type: str = 'none'                   # none | sine | step | pulse | noise
+    disturbance_amplitude: tuple[float, ...] = _n3(0.0)  # joint torque (N m): amplitude / std
+    disturbance_frequency: float = 0.0               # sine frequency (Hz)
+    disturbance_start: float = 0.0                   # sim time the disturbance starts (s)
+    disturbance_duration: float = 0.0                # s it lasts; 0 = to the end (pulse: > 0)
+    current_lag: float = 0.0                         # current-loop time constant (s); 0 = none
+    initial_position: tuple[float, ...] = _n3(0.0)   # q(0) (rad)
+    initial_velocity: tuple[float, ...] = _n3(0.0)   # q_dot(0) (rad/s)
+
+    def __post_init__(self) -> None:
+        n = len(self.joint_names)
+        if n == 0 or len(set(self.joint_names)) != n:
+            raise ParameterError(f'joint_names must be distinct and non-empty, got {self.joint_names}')
+        for name in _PER_JOINT:
+            v = getattr(self, name)
+            if len(v) != n:
+                raise ParameterError(f'{name} needs {n} values (one per joint), got {list(v)}')
+            if not all(math.isfinite(x) for x in v):
+                raise ParameterError(f'{name} must be finite, got {list(v)}')
+        positive = ('torque_constant', 'gear_ratio', 'coulomb_velocity', 'current_limit',
+                    'encoder_resolution')
+        for name in positive:
+            if any(x <= 0.0 for x in getattr(self, name)):
+                raise ParameterError(f'{name} must be > 0, got {list(getattr(self, name))}')
+        for name in ('rotor_inertia', 'motor_viscous', 'joint_viscous', 'motor_coulomb'):
+            if any(x < 0.0 for x in getattr(self, name)):
+                raise ParameterError(f'{name} must be >= 0, got {list(getattr(self, name))}')
+        for name in ('encoder_noise', 'payload_mass', 'current_lag', 'disturbance_frequency',
+                     'disturbance_start', 'disturbance_duration'):
+            v = getattr(self, name)
+            if not math.isfinite(v) or v < 0.0:
+                raise ParameterError(f'{name} must be finite and >= 0, got {v}')
+        if not math.isfinite(self.gravity):
+            raise ParameterError(f'gravity must be finite, got {self.gravity}')
+        if not (math.isfinite(self.rate) and self.rate > 0.0):
+            raise ParameterError(f'rate must be > 0 Hz, got {self.rate}')
+        if not (math.isfinite(self.physics_dt) and self.physics_dt > 0.0):
+            raise ParameterError(f'physics_dt must be > 0 s, got {self.physics_dt}')
+        if self.disturbance_type not in DISTURBANCE_TYPES:
+            raise ParameterError(f'disturbance_type must be one of {DISTURBANCE_TYPES}, '
+                                 f'got {self.disturbance_type!r}')
+        if self.disturbance_type == 'pulse' and self.disturbance_duration <= 0.0:
+            raise ParameterError('disturbance_type pulse needs disturbance_duration > 0 s '
+                                 f'(got {self.disturbance_duration}); use step for no end')
+        self.substeps  # validates the period / physics step ratio
+
+    # -- derived -------------------------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return len(self.joint_names)
+
+    @property
+    def period_ns(self) -> int:
+        """Control period T in integer nanoseconds (stamps are k * period_ns)."""
+        return int(round(1e9 / self.rate))
+
+    @property
+    def period(self) -> float:
+        """Control period T (s), = period_ns * 1e-9."""
+        return self.period_ns * 1e-9
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control period; ParameterError unless T / dt is an integer."""
+        ratio = (1.0 / self.rate) / self.physics_dt
+        m = int(round(ratio))
+        if m < 1 or abs(ratio - m) > 1e-9 * max(1.0, ratio):
+            raise ParameterError(
+                f'control period 1/rate = {1.0 / self.rate:g} s is not an integer multiple of '
+                f'physics_dt = {self.physics_dt:g} s (ratio {ratio:.6g}); choose rate and '
+                f'physics_dt so that 1/(rate * physics_dt) is a whole number')
+        return m
+
+    @property
+    def urdf_path(self) -> Path:
+        """Resolved URDF file."""
+        return Path(self.urdf).expanduser() if self.urdf else DEFAULT_URDF
+
+    # -- construction --------------------------------------------------------------------------
+    @classmethod
+    def from_dict(cls, params: Mapping[str, Any]) -> 'PlantParams':
+        """Build from a flat (``a.b``) or nested dict with the keys of ``config/sim_driver.yaml``.
+
+        Accepts the whole YAML document, its ``ros__parameters`` mapping or a flat dict of ROS
+        parameters. Driver-only keys are ignored; unknown keys are a ParameterError (typos).
+        Per-joint values may be scalars (broadcast) or lists of length n.
+        """
+        d: Mapping[str, Any] = params
+        if 'sim_driver' in d and isinstance(d['sim_driver'], Mapping):
+            d = d['sim_driver']
+        if 'ros__parameters' in d and isinstance(d['ros__parameters'], Mapping):
+            d = d['ros__parameters']
+        flat = flatten(dict(d))
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = sorted(k for k in flat if k not in fields and k not in DRIVER_KEYS
+                         and not k.startswith('qos_overrides.'))
+        if unknown:
+            raise ParameterError(f'unknown sim_driver parameter(s) {unknown}; known: '
+                                 f'{sorted(fields)} and {sorted(DRIVER_KEYS)}')
+        names = flat.get('joint_names', JOINT_NAMES)
+        if isinstance(names, str) or not all(isinstance(x, str) for x in names):
+            raise ParameterError(f'joint_names must be a list of strings, got {names!r}')
+        n = len(names)
+        kw: dict[str, Any] = {'joint_names': tuple(names)}
+        for key, value in flat.items():
+            if key not in fields or key == 'joint_names':
+                continue
+            try:
+                if key in _PER_JOINT:
+                    if isinstance(value, (int, float)) and not isinstance(value, bool):
+                        kw[key] = (float(value),) * n
+                    else:
+                        kw[key] = tuple(float(x) for x in value)
+                elif key in ('urdf', 'payload_link', 'disturbance_type'):
+                    kw[key] = str(value)
+                elif key == 'gui':
+                    if not isinstance(value, bool):
+                        raise TypeError('expected true or false')
+                    kw[key] = value
+                else:
+                    if isinstance(value, bool):
+                        raise TypeError('expected a number')
+                    kw[key] = float(value)
+            except (TypeError, ValueError) as exc:
+                raise ParameterError(f'sim_driver parameter {key} = {value!r}: {exc}') from exc
+        return cls(**kw)
+
+    @classmethod
+    def default(cls) -> 'PlantParams':
+        """The values of the installed ``config/sim_driver.yaml``."""
+        return cls.from_dict(load_params(config_path('sim_driver'), 'sim_driver'))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Flat dict of ROS-parameter-compatible values (lists, not tuples)."""
+        return {k: (list(v) if isinstance(v, tuple) else v)
+                for k, v in dataclasses.asdict(self).items()}
+
+
+class ArmPlant:
+    """The simulated arm with its drives and encoders, advanced one control period at a time.
+
+    State after construction or :meth:`reset`: q = initial_position (0), q_dot = initial_velocity
+    (0), t = 0, k = 0. ``step(u)`` applies armature current u (A, shape (n,)) over [t_k, t_k+1].
+    Bit-for-bit deterministic for the same params, seed and command sequence.
+    """
+
+    def __init__(self, params: PlantParams, seed: int = 0) -> None:
+        self.params = params
+        self.seed = int(seed)
+        p = params
+        self._n = p.n
+        self._m = p.substeps
+        self._dt = p.physics_dt
+        self._T = p.period
+        self._period_ns = p.period_ns
+        # Actuator table as arrays (joint side).
+        G = np.asarray(p.gear_ratio)
+        self._GKt = G * np.asarray(p.torque_constant)
+        self._Jr = G * G * np.asarray(p.rotor_inertia)                    # reflected rotor inertia
+        self._Bv = np.asarray(p.joint_viscous) + G * G * np.asarray(p.motor_viscous)
+        self._Fc = G * np.asarray(p.motor_coulomb)                        # Coulomb at the joint
+        self._vc = np.asarray(p.coulomb_velocity)
+        self._imax = np.asarray(p.current_limit)
+        self._res = np.asarray(p.encoder_resolution)
+        self._amp = np.asarray(p.disturbance_amplitude)
+        self._lag_alpha = 1.0 - math.exp(-self._dt / p.current_lag) if p.current_lag > 0 else 1.0
+        self._zeros = [0.0] * self._n
+        self._client = -1
+        self._body = -1
+        self._jidx: list[int] = []
+        self._connect()
+        self.reset()
+
+    # -- PyBullet world ------------------------------------------------------------------------
+    def _connect(self) -> None:
+        mode = pb.GUI if self.params.gui else pb.DIRECT
+        self._client = pb.connect(mode)
+        if self._client < 0:
+            raise ParameterError(f'cannot start PyBullet ({"GUI" if self.params.gui else "DIRECT"})')
+
+    def _build_world(self) -> None:
+        """Fresh world (no warm-started constraint impulses survive a reset)."""
+        p, c = self.params, self._client
+        pb.resetSimulation(physicsClientId=c)
+        pb.setGravity(0.0, 0.0, -p.gravity, physicsClientId=c)
+        pb.setPhysicsEngineParameter(fixedTimeStep=p.physics_dt, numSubSteps=0,
+                                     deterministicOverlappingPairs=1, physicsClientId=c)
+        path = p.urdf_path
+        if not path.is_file():
+            raise ParameterError(f'urdf: no such file {path}')
+        try:
+            # Without URDF_USE_INERTIA_FROM_FILE PyBullet recomputes inertia from collision shapes.
+            body = pb.loadURDF(str(path), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE,
+                               physicsClientId=c)
+        except pb.error as exc:
+            raise ParameterError(f'urdf: PyBullet cannot load {path}: {exc}') from exc
+        self._body = body
+        by_name: dict[str, int] = {}
+        links: dict[str, int] = {}
+        movable = 0
+        for j in range(pb.getNumJoints(body, physicsClientId=c)):
+            info = pb.getJointInfo(body, j, physicsClientId=c)
+            links[info[12].decode()] = j
+            movable += info[3] > -1
+            if info[2] == pb.JOINT_REVOLUTE:
+                by_name[info[1].decode()] = j
+        missing = [nm for nm in p.joint_names if nm not in by_name]
+        if missing or len(by_name) != self._n or movable != self._n:
+            raise ParameterError(
+                f'joint_names {list(p.joint_names)} must name every revolute joint of {path} '
+                f'(and it may have no other movable joint); it has {sorted(by_name)}')
+        self._jidx = [by_name[nm] for nm in p.joint_names]
+        # PyBullet's M and h are in URDF joint order; ours is joint_names order.
+        # q_body = q[perm], M = M_body[inv][:, inv], h = h_body[inv].
+        perm = np.argsort(self._jidx)
+        self._perm = None if np.array_equal(perm, np.arange(self._n)) else perm
+        self._inv = np.argsort(perm)
+        # No PyBullet damping: all friction comes from the actuator model.
+        for link in range(-1, pb.getNumJoints(body, physicsClientId=c)):
+            pb.changeDynamics(body, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
+                              physicsClientId=c)
+        if p.payload_mass > 0.0:
+            if p.payload_link not in links:
+                raise ParameterError(f'payload_link {p.payload_link!r} is not a link of {path}; '
+                                     f'links: {sorted(links)}')
+            r = 0.03  # the payload as a solid sphere of 3 cm radius centred on the link frame
+            pb.changeDynamics(body, links[p.payload_link], mass=p.payload_mass,
+                              localInertiaDiagonal=[0.4 * p.payload_mass * r * r] * 3,
+                              physicsClientId=c)
+        # Disable the default velocity motors, or they act as a brake.
+        pb.setJointMotorControlArray(body, self._jidx, pb.VELOCITY_CONTROL,
+                                     forces=self._zeros, physicsClientId=c)
+
+    def reset(self, q0: Sequence[float] | None = None, q_dot0: Sequence[float] | None = None) -> None:
+        """Back to t = 0, k = 0, q = q0 (default initial_position), q_dot = q_dot0, zero current.
+
+        The random streams (encoder noise, noise disturbance) restart from the seed.
+        """
+        p = self.params
+        q = np.array(p.initial_position if q0 is None else q0, dtype=float)
+        qd = np.array(p.initial_velocity if q_dot0 is None else q_dot0, dtype=float)
+        if q.shape != (self._n,) or qd.shape != (self._n,) or not (
+                np.isfinite(q).all() and np.isfinite(qd).all()):
+            raise ParameterError(f'reset state must be {self._n} finite values each, '
+                                 f'got q0={q0}, q_dot0={q_dot0}')
+        self._build_world()
+        for j, qi, qdi in zip(self._jidx, q, qd):
+            pb.resetJointState(self._body, j, float(qi), float(qdi), physicsClientId=self._client)
+        ss = np.random.SeedSequence(self.seed)
+        self._rng_enc, self._rng_dist = (np.random.default_rng(s) for s in ss.spawn(2))
+        self.k = 0
+        self.t = 0.0
+        self.q = q
+        self.q_dot = qd
+        self.q_ddot = np.zeros(self._n)          # last substep's acceleration (rad/s^2)
+        self.current = np.zeros(self._n)
+        self.tau_joint = np.zeros(self._n)
+        self.saturation_count = 0
+        self._y_prev = self._quantize(q)
+        self._y = self._y_prev
+
+    def close(self) -> None:
+        """Disconnect from PyBullet (idempotent)."""
+        if self._client >= 0:
+            try:
+                pb.disconnect(physicsClientId=self._client)
+            except pb.error:
+                pass
+            self._client = -1
+
+    def __enter__(self) -> 'ArmPlant':
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown
+            pass
+
+    # -- measurement ---------------------------------------------------------------------------
+    def _quantize(self, q: Vec) -> Vec:
+        if self.params.encoder_noise > 0.0:
+            q = q + self._rng_enc.normal(0.0, self.params.encoder_noise, self._n)
+        return np.rint(q / self._res) * self._res + 0.0  # + 0.0: no -0.0 in messages
+
+    def measure(self) -> Vec:
+        """Encoder positions y_k (rad, (n,)): whole counts times the resolution.
+
+        Drawn once per sample (noise included), so repeated calls return the same values.
+        """
+        return self._y.copy()
+
+    def measured_velocity(self) -> Vec:
+        """The drive's velocity estimate (y_k - y_{k-1}) / T (rad/s, (n,)); 0 at k = 0."""
+        return (self._y - self._y_prev) / self._T
+
+    @property
+    def time_ns(self) -> int:
+        """Stamp of the current sample, k * T in integer nanoseconds."""
+        return self.k * self._period_ns
+
+    # -- dynamics ------------------------------------------------------------------------------
+    def rigid_body_terms(self, q: Sequence[float], q_dot: Sequence[float]) -> tuple[Vec, Vec]:
+        """PyBullet's M(q) ((n, n), kg m^2) and h(q, q_dot) = C q_dot + g ((n,), N m).
+
+        Link side only (no rotor inertia, no friction); for checks and analysis.
+        """
+        return self._terms(np.asarray(q, dtype=float), np.asarray(q_dot, dtype=float))
+
+    def _terms(self, q: Vec, qd: Vec) -> tuple[Vec, Vec]:
+        c, body, perm = self._client, self._body, self._perm
+        if perm is None:
+            ql, qdl = q.tolist(), qd.tolist()
+        else:
+            ql, qdl = q[perm].tolist(), qd[perm].tolist()
+        M = np.array(pb.calculateMassMatrix(body, ql, physicsClientId=c))
+        h = np.array(pb.calculateInverseDynamics(body, ql, qdl, self._zeros, physicsClientId=c))
+        if perm is not None:
+            inv = self._inv
+            M, h = M[np.ix_(inv, inv)], h[inv]
+        return M, h
+
+    @property
+    def reflected_inertia(self) -> Vec:
+        """G^2 Jm per joint (kg m^2)."""
+        return self._Jr.copy()
+
+    def _disturbance(self, t: float, noise: Vec | None) -> Vec:
+        """tau_dist(t) (N m, (n,)): nonzero on [start, start + duration) (duration 0: no end)."""
+        p = self.params
+        if (p.disturbance_type == 'none' or t < p.disturbance_start
+                or 0.0 < p.disturbance_duration <= t - p.disturbance_start):
+            return np.zeros(self._n)
+        if p.disturbance_type in ('step', 'pulse'):
+            return self._amp.copy()
+        if p.disturbance_type == 'sine':
+            return self._amp * math.sin(2.0 * math.pi * p.disturbance_frequency
+                                        * (t - p.disturbance_start))
+        assert noise is not None
+        return noise
+
+    def step(self, u_cmd: Sequence[float] | Vec) -> None:
+        """Apply the commanded armature current u (A, (n,)) over one control period T.
+
+        Clamps to +-current_limit (counted in ``saturation_count``), runs ``substeps`` physics
+        steps and advances k, t. ParameterError on a wrong shape or non-finite command (the state
+        is left untouched); PlantDivergedError if the state becomes non-finite.
+        """
+        u = np.asarray(u_cmd, dtype=float)
+        if u.shape != (self._n,) or not np.isfinite(u).all():
+            raise ParameterError(f'armature current command must be {self._n} finite values, got {u_cmd!r}')
+        imax = self._imax
+        self.saturation_count += int(np.count_nonzero(np.abs(u) > imax))
+        i_cmd = np.clip(u, -imax, imax)
+        noise = (self._amp * self._rng_dist.standard_normal(self._n)
+                 if self.params.disturbance_type == 'noise' else None)
+        c, body, jidx, dt = self._client, self._body, self._jidx, self._dt
+        q, qd, i = self.q, self.q_dot, self.current
+        for s in range(self._m):
+            i = i + self._lag_alpha * (i_cmd - i) if self._lag_alpha < 1.0 else i_cmd
+            t = self.t + s * dt
+            M, h = self._terms(q, qd)
+            th = np.tanh(qd / self._vc)
+            F = self._Bv * qd + self._Fc * th
+            D = self._Bv + (self._Fc / self._vc) * (1.0 - th * th)
+            A = M + np.diag(self._Jr + dt * D)
+            with np.errstate(over='ignore', invalid='ignore'):   # checked just below
+                rhs = self._GKt * i - F - h
+                if self.params.disturbance_type != 'none':
+                    rhs = rhs + self._disturbance(t, noise)
+                qdd = np.linalg.solve(A, rhs)
+            if not np.isfinite(qdd).all():
+                raise PlantDivergedError(
+                    f'plant diverged at t = {t:.6f} s (k = {self.k}): non-finite acceleration '
+                    f'{qdd.tolist()} from q = {q.tolist()}, q_dot = {qd.tolist()}, '
+                    f'current = {i.tolist()}; '
+                    f'check the actuator table, the URDF inertias and the command')
+            tau = M @ qdd + h
+            pb.setJointMotorControlArray(body, jidx, pb.TORQUE_CONTROL, forces=tau.tolist(),
+                                         physicsClientId=c)
+            pb.stepSimulation(physicsClientId=c)
+            states = pb.getJointStates(body, jidx, physicsClientId=c)
+            q = np.array([st[0] for st in states])
+            qd = np.array([st[1] for st in states])
+            if not (np.isfinite(q).all() and np.isfinite(qd).all()):
+                raise PlantDivergedError(
+                    f'plant diverged at t = {t + dt:.6f} s (k = {self.k}): q = {q.tolist()}, '
+                    f'q_dot = {qd.tolist()}; check the actuator table, the URDF and the command')
+            self.q_ddot = qdd
+        self.q, self.q_dot = q, qd
+        self.current = i if i is not i_cmd else i_cmd.copy()
+        self.tau_joint = self._GKt * self.current
+        self.k += 1
+        self.t = self.k * self._period_ns * 1e-9
+        self._y_prev = self._y
+        self._y = self._quantize(q)
