@@ -1,0 +1,519 @@
+"""``tsmc controller`` / ``ros2 run tsmc_ros controller``: the ROS face of the control-law core.
+
+A thin lifecycle node (``tsmc_controller``): every ``/joint_states`` sample is answered with one
+``/armature_current_cmd`` (sensor_msgs/JointState, effort = armature current u in A) stamped with
+the sample's stamp, computed by :func:`tsmc_ros.core.controllers.make_control_loop`. Per answered
+sample it also publishes the state topics of ARCHITECTURE.md (all sensor_msgs/JointState, same
+stamp): ``reference`` (q_d, q_d_dot, q_d_ddot), ``tracking`` (e, e_dot, S), ``control_terms``
+(W^T phi, feedback, robust u0) and ``network`` (position ||W_hat[:, i]||, velocity
+sum_j phi_j(x), repeated per joint).
+
+Stamps (ARCHITECTURE.md): reference time t = (stamp_ns - stamp_ns of the first sample after
+activation) * 1e-9; a sample with the stamp last answered is re-answered with the cached command
+(no second weight update); older samples are ignored, except after a stale period (no fresh
+sample for ``state_timeout`` s of steady time), where stamps going back mean the driver restarted:
+a new run (loop reset: zero weights and filter, reference time restarted, injected trajectory
+dropped).
+
+Trajectories on ``/tsmc_controller/joint_trajectory`` are validated and interpolated by
+:mod:`tsmc_ros.core.trajectory` (JointTrajectoryController rules); the trajectory time axis is the
+sample-stamp axis (sim time), so ``header.stamp`` 0 means "from the last sample on".
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import rclpy
+import rclpy.experimental
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from tsmc_ros import topics
+from tsmc_ros.config import flatten
+from tsmc_ros.core.controllers import (CONTROLLER_TYPES, ControlLoop, Reference, default_params,
+                                       make_control_loop)
+from tsmc_ros.core.trajectory import (REFERENCE_MODES, ReferenceManager, TrajectoryPoint,
+                                      validate_trajectory)
+from tsmc_ros.errors import ParameterError, TrajectoryError
+
+VELOCITY_SOURCES: tuple[str, ...] = ('filter', 'message')
+# Keys that belong to the control law: an override under these prefixes that the law does not
+# know is a typo, and fatal (it would otherwise be silently ignored).
+LAW_PREFIXES: tuple[str, ...] = ('gains.', 'rbf.', 'velocity_filter.')
+_WINDOW = 4096          # compute-time samples kept per diagnostics window (ring buffer)
+
+
+@dataclass(frozen=True)
+class NodeParams:
+    """Node-level parameters (config/controller.yaml), all read-only.
+
+    state_timeout (s): a state older than this (steady time since the last fresh sample, or sim
+    time behind /clock) is stale. period (s): nominal sample period for the velocity filter and
+    the weight update (must match the driver). diagnostics_period (s).
+    """
+
+    controller_type: str
+    velocity_source: str
+    reference: str
+    state_timeout: float
+    autostart: bool
+    joint_names: tuple[str, ...]
+    period: float
+    diagnostics_period: float
+
+    def __post_init__(self) -> None:
+        if self.controller_type not in CONTROLLER_TYPES:
+            raise ParameterError(f'controller_type = {self.controller_type!r}: must be one of '
+                                 f'{", ".join(CONTROLLER_TYPES)}')
+        if self.velocity_source not in VELOCITY_SOURCES:
+            raise ParameterError(f'velocity_source = {self.velocity_source!r}: must be one of '
+                                 f'{", ".join(VELOCITY_SOURCES)}')
+        if self.reference not in REFERENCE_MODES:
+            raise ParameterError(f'reference = {self.reference!r}: must be one of '
+                                 f'{", ".join(REFERENCE_MODES)}')
+        for name in ('state_timeout', 'period', 'diagnostics_period'):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise ParameterError(f'{name} = {v!r}: must be a finite number > 0 (s)')
+        if not self.joint_names or len(set(self.joint_names)) != len(self.joint_names) or \
+                not all(isinstance(j, str) and j for j in self.joint_names):
+            raise ParameterError(f'joint_names = {list(self.joint_names)!r}: must be distinct, '
+                                 'non-empty names')
+
+
+NODE_DEFAULTS: dict[str, Any] = {
+    'velocity_source': 'filter',
+    'reference': 'paper',
+    'state_timeout': 0.25,
+    'autostart': True,
+    'joint_names': list(topics.JOINT_NAMES),
+    'period': 1e-3,
+    'diagnostics_period': 1.0,
+}
+
+
+def stamp_to_ns(t: Time) -> int:
+    """builtin_interfaces/Time -> integer ns (ARCHITECTURE.md: one conversion, integer math)."""
+    return t.sec * 1_000_000_000 + t.nanosec
+
+
+def _joint_state(names: tuple[str, ...]) -> JointState:
+    msg = JointState()
+    msg.name = list(names)
+    return msg
+
+
+class ControllerNode(LifecycleNode):
+    """Lifecycle node ``tsmc_controller`` wrapping one :class:`ControlLoop`.
+
+    unconfigured --configure--> inactive (loop built, topics created) --activate--> active
+    (answers samples) --deactivate--> inactive (one zero command, then silent) --cleanup-->
+    unconfigured. Parameters are validated in the constructor (ParameterError names the value).
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(topics.CONTROLLER_NODE, **kwargs)
+        ro = ParameterDescriptor(read_only=True)
+        ctype = self.declare_parameter('controller_type', 'tsmc', ro).value
+        node_vals = {k: self.declare_parameter(k, v, ro).value for k, v in NODE_DEFAULTS.items()}
+        self.p = NodeParams(controller_type=str(ctype),
+                            joint_names=tuple(node_vals.pop('joint_names')),
+                            **node_vals)  # type: ignore[arg-type]
+        # The law's parameters: every flattened key of its YAML, read-only, any type (the core
+        # validates values and names the bad one; a wrong ROS type must not abort declaration).
+        law_ro = ParameterDescriptor(read_only=True, dynamic_typing=True)
+        self._law_params: dict[str, Any] = {}
+        for key, default in flatten(default_params(self.p.controller_type)).items():
+            self._law_params[key] = self.declare_parameter(key, default, law_ro).value
+        overrides = getattr(self, '_parameter_overrides', {})  # rclpy keeps -p / params-file here
+        for key in sorted(overrides):
+            if self.has_parameter(key):
+                continue
+            if key == 'rbf.centres' and self.p.controller_type != 'pd':
+                self._law_params[key] = self.declare_parameter(key, None, law_ro).value
+            elif key.startswith(LAW_PREFIXES):
+                raise ParameterError(f'unknown parameter "{key}" for controller_type '
+                                     f'{self.p.controller_type}; known: '
+                                     f'{", ".join(sorted(self._law_params))}')
+            else:
+                self.get_logger().warning(f'ignoring unknown parameter "{key}"')
+        self.n = len(self.p.joint_names)
+        self._build_loop()      # validate now: a bad value fails start-up, not configure
+        self._timeout_ns = int(round(self.p.state_timeout * 1e9))
+        self._use_sim_time = bool(self.get_parameter('use_sim_time').value)
+        self._active = False
+        self._subs: list[Any] = []
+        self._pubs: list[Any] = []
+        self._timers: list[Any] = []
+        self._counters = dict.fromkeys(
+            ('samples_answered', 'duplicates_reanswered', 'older_ignored', 'stale_events',
+             'stale_samples', 'nonfinite_states', 'nonfinite_outputs', 'bad_joint_names',
+             'rejected_trajectories', 'accepted_trajectories', 'new_runs'), 0)
+        self._compute_ns = np.zeros(_WINDOW, dtype=np.int64)
+        self._compute_count = 0
+        self._compute_max_total = 0
+        self._logged: set[str] = set()
+        self._reset_run()
+
+    # ------------------------------------------------------------ setup
+
+    def _build_loop(self) -> ControlLoop:
+        self.loop = make_control_loop(self.p.controller_type, dict(self._law_params),
+                                      joint_count=self.n, period=self.p.period)
+        return self.loop
+
+    def _reset_run(self) -> None:
+        """Forget the current run (activation, driver restart)."""
+        self.manager = ReferenceManager(self.n, self.p.reference)
+        self.loop.reset()
+        self._last_ns: int | None = None        # stamp of the last processed sample
+        self._last_rx: int | None = None        # perf_counter_ns when it arrived
+        self._last_sample_ns: int | None = None  # stamp of the last sample received at all
+        self._cached: JointState | None = None  # command answering _last_ns
+        self._stale = False
+        self._name_key: list[str] | None = None
+        self._perm: np.ndarray | None = None
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self._build_loop()
+        except ParameterError as exc:
+            self.get_logger().error(f'configure failed: {exc}')
+            return TransitionCallbackReturn.FAILURE
+        self._reset_run()
+        fast = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=topics.DEPTH_1KHZ,
+                          reliability=ReliabilityPolicy.RELIABLE)
+        self.cmd_pub = self.create_publisher(JointState, topics.CURRENT_CMD, fast)
+        self.ref_pub = self.create_publisher(JointState, topics.REFERENCE, fast)
+        self.trk_pub = self.create_publisher(JointState, topics.TRACKING, fast)
+        self.terms_pub = self.create_publisher(JointState, topics.CONTROL_TERMS, fast)
+        self.net_pub = self.create_publisher(JointState, topics.NETWORK, fast)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self._pubs = [self.cmd_pub, self.ref_pub, self.trk_pub, self.terms_pub, self.net_pub,
+                      self.diag_pub]
+        # Pre-built messages: per sample only stamps and arrays change.
+        names = self.p.joint_names
+        self._msgs = {k: _joint_state(names) for k in ('cmd', 'ref', 'trk', 'terms', 'net')}
+        self._subs = [
+            self.create_subscription(JointState, topics.JOINT_STATES, self._on_state, fast),
+            self.create_subscription(JointTrajectory, topics.TRAJECTORY, self._on_trajectory,
+                                     10),
+        ]
+        # Steady-clock timers: they must fire when /clock stops (a stopped driver).
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._timers = [
+            self.create_timer(self.p.diagnostics_period, self._publish_diagnostics, clock=steady),
+            self.create_timer(min(0.05, self.p.state_timeout / 2), self._watchdog, clock=steady),
+        ]
+        self.get_logger().info(
+            f'configured: controller_type={self.p.controller_type} reference={self.p.reference} '
+            f'velocity_source={self.p.velocity_source} state_timeout={self.p.state_timeout} s')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._reset_run()
+        self._active = True
+        self.get_logger().info('active: answering ' + topics.JOINT_STATES)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        self._publish_zero()
+        self.get_logger().info('inactive: published zero current once; not answering')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._destroy_entities()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self._active:
+            self._active = False
+            self._publish_zero()
+        self._destroy_entities()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _destroy_entities(self) -> None:
+        for t in self._timers:
+            self.destroy_timer(t)
+        for s in self._subs:
+            self.destroy_subscription(s)
+        for p in self._pubs:
+            self.destroy_publisher(p)
+        self._timers, self._subs, self._pubs = [], [], []
+
+    def _publish_zero(self) -> None:
+        """One zero-current command, stamped with the last sample received (if any)."""
+        if not self._pubs:
+            return
+        msg = _joint_state(self.p.joint_names)
+        if self._last_sample_ns is not None:
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(self._last_sample_ns,
+                                                                    1_000_000_000)
+        msg.effort = [0.0] * self.n
+        self.cmd_pub.publish(msg)
+
+    def _log_once(self, key: str, text: str) -> None:
+        if key not in self._logged:
+            self._logged.add(key)
+            self.get_logger().warning(text + ' (logged once)')
+
+    # ------------------------------------------------------------ per sample
+
+    def _positions(self, msg: JointState) -> tuple[np.ndarray, np.ndarray | None] | None:
+        """q (rad) and, if used and present, q_dot (rad/s) in controller joint order."""
+        if msg.name != self._name_key:
+            names = list(msg.name)
+            try:
+                perm = np.array([names.index(j) for j in self.p.joint_names])
+            except ValueError:
+                self._counters['bad_joint_names'] += 1
+                self._log_once('names', f'/joint_states names {names} lack some of '
+                                        f'{list(self.p.joint_names)}; samples skipped')
+                return None
+            self._name_key, self._perm = names, perm
+        perm = self._perm
+        if len(msg.position) < len(msg.name):
+            self._counters['bad_joint_names'] += 1
+            self._log_once('poslen', 'a /joint_states sample has fewer positions than names; '
+                                     'skipped')
+            return None
+        q = np.asarray(msg.position, dtype=float)[perm]
+        q_dot = None
+        if self.p.velocity_source == 'message' and len(msg.velocity) == len(msg.name):
+            q_dot = np.asarray(msg.velocity, dtype=float)[perm]
+        return q, q_dot
+
+    def _on_state(self, msg: JointState) -> None:
+        t_in = time.perf_counter_ns()
+        if not self._active:
+            return
+        s_ns = stamp_to_ns(msg.header.stamp)
+        self._last_sample_ns = s_ns
+        last = self._last_ns
+        if last is not None:
+            age = t_in - self._last_rx  # type: ignore[operator]
+            if s_ns == last:
+                # The driver re-sent sample k: same answer, no second law step. Not from a stale
+                # state, though.
+                if self._cached is not None and age <= self._timeout_ns:
+                    self.cmd_pub.publish(self._cached)
+                    self._counters['duplicates_reanswered'] += 1
+                return
+            if s_ns < last:
+                if not (self._stale or age > self._timeout_ns):
+                    self._counters['older_ignored'] += 1
+                    return
+                self.get_logger().info(
+                    f'stamps went back from {last * 1e-9:.6f} s to {s_ns * 1e-9:.6f} s after a '
+                    'stale period: driver restarted, new run (weights, filter, reference reset)')
+                self._counters['new_runs'] += 1
+                self._reset_run()
+                self._last_sample_ns = s_ns
+            elif age > self._timeout_ns and not self._stale:
+                self._mark_stale(age)   # the watchdog had not seen the gap yet
+        if self._use_sim_time:
+            now_ns = self.get_clock().now().nanoseconds
+            if now_ns - s_ns > self._timeout_ns:
+                self._counters['stale_samples'] += 1
+                self._log_once('simstale', f'sample stamped {s_ns * 1e-9:.6f} s is older than '
+                               f'state_timeout behind /clock ({now_ns * 1e-9:.6f} s); skipped')
+                return
+        got = self._positions(msg)
+        if got is None:
+            return
+        q, q_dot = got
+        if not (np.isfinite(q).all() and (q_dot is None or np.isfinite(q_dot).all())):
+            self._counters['nonfinite_states'] += 1
+            self._log_once('nonfinite', f'non-finite state at {s_ns * 1e-9:.6f} s: q={q.tolist()}'
+                           '; no command from it (counted in /diagnostics)')
+            return
+        if self._stale:
+            self._stale = False
+            self.get_logger().info(f'fresh state again at {s_ns * 1e-9:.6f} s')
+        self._last_ns, self._last_rx = s_ns, t_in
+        sp = self.manager.sample(s_ns, q)
+        if sp is None:
+            self._log_once('topic', 'reference=topic: no trajectory yet on '
+                           f'{topics.TRAJECTORY}; no command until one is accepted')
+            self._cached = None
+            return
+        out = self.loop.step(s_ns, q, Reference(sp.q_d, sp.q_d_dot, sp.q_d_ddot), q_dot)
+        u = out.u
+        if not np.isfinite(u).all():
+            self._counters['nonfinite_outputs'] += 1
+            self._log_once('nonfinite_u', f'non-finite control output {u.tolist()} at '
+                           f'{s_ns * 1e-9:.6f} s; not published')
+            self._cached = None
+            return
+        m = self._msgs
+        stamp = msg.header.stamp
+        cmd = m['cmd']
+        cmd.header.stamp = stamp
+        cmd.effort = u.tolist()
+        self.cmd_pub.publish(cmd)
+        self._cached = cmd
+        self._counters['samples_answered'] += 1
+        t_cmd = time.perf_counter_ns()
+        for key, pub, a, b, c in (
+                ('ref', self.ref_pub, sp.q_d, sp.q_d_dot, sp.q_d_ddot),
+                ('trk', self.trk_pub, out.e, out.e_dot, out.S),
+                ('terms', self.terms_pub, out.nn, out.feedback, out.robust)):
+            s = m[key]
+            s.header.stamp = stamp
+            s.position, s.velocity, s.effort = a.tolist(), b.tolist(), c.tolist()
+            pub.publish(s)
+        net = m['net']
+        net.header.stamp = stamp
+        net.position = out.w_norm.tolist()
+        # sum_j phi_j(x), the same for every joint: ~0 means the Gaussians miss the inputs.
+        net.velocity = [float(out.phi.sum())] * self.n
+        self.net_pub.publish(net)
+        dt = t_cmd - t_in
+        self._compute_ns[self._compute_count % _WINDOW] = dt
+        self._compute_count += 1
+
+    def _mark_stale(self, age_ns: int) -> None:
+        self._stale = True
+        self._counters['stale_events'] += 1
+        self.get_logger().warning(
+            f'state stale: no fresh /joint_states sample for {age_ns * 1e-9:.3f} s '
+            f'(state_timeout {self.p.state_timeout} s); publishing nothing until one arrives')
+
+    def _watchdog(self) -> None:
+        if self._active and self._last_rx is not None and not self._stale:
+            age = time.perf_counter_ns() - self._last_rx
+            if age > self._timeout_ns:
+                self._mark_stale(age)
+
+    # ------------------------------------------------------------ trajectories
+
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        try:
+            if not self._active:
+                raise TrajectoryError('controller is not active')
+            points = [TrajectoryPoint(stamp_to_ns(p.time_from_start), p.positions, p.velocities,
+                                      p.accelerations, p.effort) for p in msg.points]
+            spec = validate_trajectory(msg.joint_names, points, self.p.joint_names,
+                                       start_ns=stamp_to_ns(msg.header.stamp),
+                                       now_ns=self.manager.last_stamp_ns)
+            self.manager.submit(spec)
+        except TrajectoryError as exc:
+            self._counters['rejected_trajectories'] += 1
+            self.get_logger().warning(f'trajectory rejected: {exc}; keeping the active reference')
+            return
+        self._counters['accepted_trajectories'] += 1
+        self.get_logger().info(
+            f'trajectory accepted: {len(msg.points)} points, {spec.kind} interpolation, '
+            f'ends {spec.times_ns[-1] * 1e-9:.3f} s after '
+            + ('now' if spec.start_ns == 0 else f'{spec.start_ns * 1e-9:.6f} s'))
+
+    # ------------------------------------------------------------ diagnostics
+
+    def compute_stats_us(self) -> tuple[float, float]:
+        """Median and max compute time (us, sample in -> command published) of this window."""
+        k = min(self._compute_count, _WINDOW)
+        if k == 0:
+            return float('nan'), float('nan')
+        w = self._compute_ns[:k]
+        return float(np.median(w)) * 1e-3, float(w.max()) * 1e-3
+
+    def _publish_diagnostics(self) -> None:
+        if not self._pubs:
+            return
+        med, mx = self.compute_stats_us()
+        if self._compute_count:
+            self._compute_max_total = max(self._compute_max_total,
+                                          int(self._compute_ns[:min(self._compute_count,
+                                                                    _WINDOW)].max()))
+        window = self._compute_count
+        self._compute_count = 0
+        st = DiagnosticStatus()
+        st.name = f'{topics.CONTROLLER_NODE}: control loop'
+        st.hardware_id = topics.CONTROLLER_NODE
+        if not self._active:
+            st.level, st.message = DiagnosticStatus.OK, 'inactive'
+        elif self._stale or self._last_rx is None:
+            st.level, st.message = DiagnosticStatus.WARN, 'waiting for fresh /joint_states'
+        else:
+            st.level, st.message = DiagnosticStatus.OK, 'answering'
+        traj = self.manager.active
+        values = {
+            'controller_type': self.p.controller_type,
+            'reference': self.p.reference,
+            'velocity_source': self.p.velocity_source,
+            'active_trajectory': traj.kind if traj is not None else 'none',
+            'window_samples': window,
+            'compute_median_us': f'{med:.1f}',
+            'compute_max_us': f'{mx:.1f}',
+            'compute_max_us_total': f'{self._compute_max_total * 1e-3:.1f}',
+            **self._counters,
+        }
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [st]
+        self.diag_pub.publish(arr)
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """Event counts since start (also in /diagnostics)."""
+        return dict(self._counters)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the node: ``tsmc controller [--ros-args ...]``; returns the exit status."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    prog = 'tsmc controller'
+    parser = argparse.ArgumentParser(
+        prog=prog, description='TSMC / LSMC / PD controller node (tsmc_controller). Parameters '
+        'via --ros-args -p name:=value or --params-file config/controller.yaml and '
+        'config/<controller_type>.yaml.')
+    parser.parse_args(remove_ros_args([prog, *argv])[1:])
+    rclpy.init(args=[prog, *argv])
+    node: ControllerNode | None = None
+    try:
+        try:
+            node = ControllerNode()
+        except ParameterError as exc:
+            rclpy.logging.get_logger(topics.CONTROLLER_NODE).error(f'bad parameter: {exc}')
+            return 2
+        if node.p.autostart:
+            if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                return 1
+            if node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+                return 1
+        executor = rclpy.experimental.EventsExecutor()
+        executor.add_node(node)
+        try:
+            # spin_once in a loop, not spin(): EventsExecutor.spin() in rclpy 7.1.6 does not
+            # return when SIGINT/SIGTERM shut the context down; spin_once raises then.
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            executor.shutdown()
+        return 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == '__main__':
+    sys.exit(main())
