@@ -1,0 +1,27 @@
+# tsmc recorder (tsmc_ros/recorder.py). Load with: tsmc recorder --ros-args --params-file config/recorder.yaml
+tsmc_recorder:
+  ros__parameters:
+    output: ''             # bag directory; '' = tsmc_<date>-<time> in the working directory (or --output DIR)
+    overwrite: false       # false: refuse an existing, non-empty bag directory
+    topics:                # default: every topic of tsmc_ros.topics.PACKAGE_TOPICS
+      - /joint_states
+      - /armature_current_cmd
+      - /sim_driver/ground_truth
+      - /tsmc_controller/joint_trajectory
+      - /tsmc_controller/reference
+      - /tsmc_controller/tracking
+      - /tsmc_controller/control_terms
+      - /tsmc_controller/network
+      - /clock
+      - /diagnostics
+    run_name: ''
+    controller_type: ''    # the run name used by `tsmc metrics` (else the bag name)
+    seed: 0
+    metadata_json: ''      # extra JSON object merged into the bag metadata
+    split_size_mb: 0.0     # start a new <name>_<i>.mcap after this many MB; 0 = off
+    split_duration: 0.0    # ... or after this many seconds of log time; 0 = off
+    compression: zstd      # zstd | lz4 | none (MCAP chunk compression)
+    chunk_size: 1048576    # bytes per MCAP chunk
+    nominal_period: 0.001  # s; /joint_states stamp gaps longer than this count as drops
+    param_delay: 1.0       # s after start: first read of the other nodes' parameters
+    param_timeout: 2.0     # s: budget for reading parameters (per collection)

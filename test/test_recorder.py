@@ -1,0 +1,226 @@
+"""Recorder over real rclpy: a subprocess recorder, messages published from this process, the bag
+read back with rosbags (directory and file) and mcap_ros2; SIGINT and SIGTERM close it cleanly."""
+from __future__ import annotations
+
+import json
+import queue
+import signal
+import subprocess
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
+
+from conftest import start, tsmc_cmd
+from tsmc_ros import bag, topics
+
+J = list(topics.JOINT_NAMES)
+READY = 'tsmc_recorder: ready, recording'
+
+
+class Lines:
+    """Non-blocking line reader of a subprocess's stdout."""
+
+    def __init__(self, proc: subprocess.Popen[str]) -> None:
+        self.q: queue.Queue[str] = queue.Queue()
+        self.all: list[str] = []
+        threading.Thread(target=self._run, args=(proc,), daemon=True).start()
+
+    def _run(self, proc: subprocess.Popen[str]) -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            self.q.put(line)
+
+    def wait_for(self, text: str, timeout: float) -> str:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            try:
+                line = self.q.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            self.all.append(line)
+            if text in line:
+                return line
+        raise AssertionError(f'no {text!r} within {timeout} s; output: {"".join(self.all)}')
+
+
+class Publisher:
+    """A node of this test publishing JointState samples at 1 kHz (absolute deadlines) and
+    watching the recorder's /diagnostics."""
+
+    def __init__(self, ctx: Any) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.experimental import EventsExecutor
+        from rclpy.qos import QoSProfile
+        from sensor_msgs.msg import JointState
+
+        self.node = rclpy.create_node('synthetic_pub', context=ctx)
+        self.node.declare_parameter('gain', 0.25)
+        self.node.declare_parameter('label', 'abc')
+        q = QoSProfile(depth=topics.DEPTH_1KHZ)
+        self.pubs = [self.node.create_publisher(JointState, t, q)
+                     for t in (topics.JOINT_STATES, topics.CURRENT_CMD)]
+        self.counts: dict[str, int] = {}
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._diag, 10)
+        self.ex = EventsExecutor(context=ctx)
+        self.ex.add_node(self.node)
+        self.msg = JointState(name=J)
+
+    def _diag(self, m: Any) -> None:
+        for s in m.status:
+            if s.name.startswith('tsmc_recorder'):
+                self.counts = {kv.key: int(kv.value) for kv in s.values
+                               if kv.key.startswith('count ')}
+
+    def spin(self, seconds: float, until: Any = None) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and not (until and until()):
+            self.ex.spin_once(timeout_sec=0.02)
+
+    def wait_matched(self) -> None:
+        self.spin(10.0, lambda: all(p.get_subscription_count() for p in self.pubs))
+        assert all(p.get_subscription_count() for p in self.pubs)
+
+    def publish(self, k0: int, n: int, stop: Any = None) -> int:
+        t0 = time.monotonic()
+        for i in range(n):
+            if stop is not None and stop(i):
+                return i
+            dl = t0 + i * 1e-3
+            while (now := time.monotonic()) < dl:
+                self.ex.spin_once(timeout_sec=dl - now)
+            k = k0 + i
+            self.msg.header.stamp.sec, self.msg.header.stamp.nanosec = divmod(k * 10**6, 10**9)
+            self.msg.position = [k * 1e-3, 0.5, -0.5]
+            self.msg.effort = [float(k), 1.0, 2.0]
+            for p in self.pubs:
+                p.publish(self.msg)
+        return n
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        self.node.destroy_node()
+
+
+def _recorder(out: Path, ros_env: dict[str, str], *extra: str) -> tuple[subprocess.Popen[str],
+                                                                       Lines]:
+    p = start(tsmc_cmd('recorder', '--output', str(out), '--ros-args', '-p',
+                       'controller_type:=tsmc', '-p', 'seed:=7', '-p', 'param_delay:=0.2',
+                       '-p', 'metadata_json:=\'{"experiment": "unit"}\'', *extra), ros_env)
+    return p, Lines(p)
+
+
+def _read_back(b: Path) -> list[Any]:
+    for target in (b, bag.bag_files(b)[0]):
+        with AnyReader([target]) as r:
+            conns = [c for c in r.connections if c.topic == topics.JOINT_STATES]
+            msgs = [r.deserialize(raw, c.msgtype) for c, _, raw in r.messages(conns)]
+        if target == b:
+            first = msgs
+        else:
+            assert [m.header.stamp.nanosec for m in msgs] == \
+                [m.header.stamp.nanosec for m in first]
+    with open(bag.bag_files(b)[0], 'rb') as f:
+        dec = [m for _, _, _, m in make_reader(f, decoder_factories=[DecoderFactory()])
+               .iter_decoded_messages(topics=[topics.JOINT_STATES])]
+    assert [list(m.position) for m in dec] == [list(m.position) for m in first]
+    return first
+
+
+def test_round_trip_and_sigint(tmp_path: Path, ros_env: dict[str, str], ros_context: Any) -> None:
+    out = tmp_path / 'run'
+    rec, lines = _recorder(out, ros_env)
+    pub = Publisher(ros_context)
+    try:
+        lines.wait_for(READY, 30)
+        pub.wait_matched()
+        n = pub.publish(0, 1500)
+        pub.spin(15.0, lambda: pub.counts.get(f'count {topics.CURRENT_CMD}') == n and
+                 pub.counts.get(f'count {topics.JOINT_STATES}') == n)
+        assert pub.counts.get(f'count {topics.JOINT_STATES}') == n
+        rec.send_signal(signal.SIGINT)
+        # keep spinning: the recorder reads our parameters at shutdown
+        pub.spin(20.0, lambda: rec.poll() is not None)
+        assert rec.wait(10) == 0
+    finally:
+        if rec.poll() is None:
+            rec.kill()
+        pub.close()
+    lines.wait_for('tsmc_recorder: closed', 5)
+    msgs = _read_back(out)
+    assert len(msgs) == n
+    for k, m in enumerate(msgs):
+        assert (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec) == k * 10**6
+        assert list(m.position) == [k * 1e-3, 0.5, -0.5] and list(m.effort) == [k, 1.0, 2.0]
+    info = bag.read_info(out)
+    assert info.counts[topics.CURRENT_CMD] == n
+    assert set(info.topics) == set(topics.PACKAGE_TOPICS)    # unpublished topics too
+    meta = yaml_meta(out)
+    assert meta['controller_type'] == 'tsmc' and meta['seed'] == '7'
+    assert meta['experiment'] == 'unit' and meta['package_version']
+    drops = json.loads(meta['drops'])
+    assert drops['total'] == 0
+    params = json.loads(meta['parameters'])
+    assert params['/synthetic_pub']['gain'] == 0.25 and params['/synthetic_pub']['label'] == 'abc'
+    assert json.loads(info.custom['parameters']) == params     # MCAP record = metadata.yaml
+    qos = info.qos[topics.JOINT_STATES]
+    # as rosbag2 records discovered publishers: DDS discovery carries no history/depth
+    assert qos and qos[0]['reliability'] == 'reliable' and qos[0]['durability'] == 'volatile'
+    assert qos[0]['history'] == 'unknown' and qos[0]['depth'] == 0
+
+
+def yaml_meta(b: Path) -> dict[str, str]:
+    import yaml
+    return yaml.safe_load((b / 'metadata.yaml').read_text())[
+        'rosbag2_bagfile_information']['custom_data']
+
+
+def test_sigterm_during_recording_loses_nothing_received(tmp_path: Path, ros_env: dict[str, str],
+                                                         ros_context: Any) -> None:
+    out = tmp_path / 'term'
+    rec, lines = _recorder(out, ros_env, '-p', 'compression:=lz4')
+    pub = Publisher(ros_context)
+    try:
+        lines.wait_for(READY, 30)
+        pub.wait_matched()
+        seen_before = {'n': 0}
+
+        def stop(i: int) -> bool:
+            # signal mid-stream, once the recorder has reported receiving messages
+            c = pub.counts.get(f'count {topics.JOINT_STATES}', 0)
+            if c > 0 and rec.poll() is None and not seen_before['n']:
+                seen_before['n'] = c
+                rec.send_signal(signal.SIGTERM)
+            return rec.poll() is not None
+        sent = pub.publish(0, 8000, stop)
+        pub.spin(20.0, lambda: rec.poll() is not None)
+        assert rec.wait(10) == 0
+    finally:
+        if rec.poll() is None:
+            rec.kill()
+        pub.close()
+    assert seen_before['n'] > 0
+    msgs = _read_back(out)
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in msgs]
+    # everything the recorder had reported before the signal is in the bag, in order, no holes
+    assert len(msgs) >= seen_before['n']
+    assert stamps == [k * 10**6 for k in range(len(msgs))]
+    assert len(msgs) <= sent
+    assert json.loads(yaml_meta(out)['received'])[topics.JOINT_STATES] == len(msgs)
+
+
+def test_refuses_to_overwrite(tmp_path: Path, ros_env: dict[str, str]) -> None:
+    out = tmp_path / 'keep'
+    out.mkdir()
+    (out / 'keep_0.mcap').write_bytes(b'precious')
+    p = subprocess.run(tsmc_cmd('recorder', '--output', str(out)), env=ros_env,
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 1
+    assert 'exists' in p.stderr and 'overwrite' in p.stderr
+    assert (out / 'keep_0.mcap').read_bytes() == b'precious'

@@ -1,0 +1,366 @@
+"""``tsmc recorder`` / ``ros2 run tsmc_ros recorder``: record topics into a rosbag2 MCAP bag.
+
+Subscriptions are ``raw=True``: the serialized CDR bytes are written as received (no
+deserialize/serialize round trip). A topic's MCAP channel is created at its first message, when
+the publishers are known, with their offered QoS (as rosbag2 does on discovery); topics that never
+publish get a channel at close, so ``metadata.yaml`` and the MCAP channels always agree.
+
+When every subscription exists it prints exactly one line on stdout::
+
+    tsmc_recorder: ready, recording <N> topics to <bag dir>
+
+Drops it can see are counted: message-lost events of the middleware, and gaps in the
+``/joint_states`` header stamps at the nominal period (equal stamps, a lockstep re-publish, are
+not gaps). They go to ``/diagnostics`` (1 Hz) and into the bag metadata at close. Other nodes'
+parameters are read once ``param_delay`` s after start and again at shutdown, through their
+``list_parameters`` / ``get_parameters`` services with short timeouts, never on the message path.
+
+SIGINT / SIGTERM: subscriptions stop, the queue already received is written, the MCAP is finished
+(summary, footer) and ``metadata.yaml`` written; exit code 0.
+
+Parameters (config/recorder.yaml): output, overwrite, topics, run_name, controller_type, seed,
+metadata_json, split_size_mb, split_duration, compression, chunk_size, nominal_period,
+param_delay, param_timeout.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from datetime import datetime
+from importlib import import_module
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import GetParameters, ListParameters
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
+                       ReliabilityPolicy)
+from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
+
+import tsmc_ros
+from tsmc_ros import topics
+from tsmc_ros.bag import BagWriter, QosProfile, WriterOptions, header_stamp_ns
+from tsmc_ros.errors import TsmcError
+
+READY_TEXT = 'tsmc_recorder: ready, recording {n} topics to {path}'
+_ENUM = {HistoryPolicy: {HistoryPolicy.KEEP_LAST: 'keep_last', HistoryPolicy.KEEP_ALL: 'keep_all',
+                         HistoryPolicy.SYSTEM_DEFAULT: 'system_default'},
+         ReliabilityPolicy: {ReliabilityPolicy.RELIABLE: 'reliable',
+                             ReliabilityPolicy.BEST_EFFORT: 'best_effort',
+                             ReliabilityPolicy.SYSTEM_DEFAULT: 'system_default'},
+         DurabilityPolicy: {DurabilityPolicy.VOLATILE: 'volatile',
+                            DurabilityPolicy.TRANSIENT_LOCAL: 'transient_local',
+                            DurabilityPolicy.SYSTEM_DEFAULT: 'system_default'},
+         LivelinessPolicy: {LivelinessPolicy.AUTOMATIC: 'automatic',
+                            LivelinessPolicy.MANUAL_BY_TOPIC: 'manual_by_topic',
+                            LivelinessPolicy.SYSTEM_DEFAULT: 'system_default'}}
+_INF = (9223372036, 854775807)
+
+
+def _dur(d: Any) -> tuple[int, int]:
+    ns = d.nanoseconds
+    if ns >= 0x7FFFFFFFFFFFFFFF or ns == 0:
+        # rmw reports "unspecified" as 0 and infinite as INT64_MAX; rosbag2 writes both as infinite
+        return _INF
+    return (ns // 10**9, ns % 10**9)
+
+
+def qos_of(p: QoSProfile) -> QosProfile:
+    """rclpy QoS -> the rosbag2 vocabulary of :class:`tsmc_ros.bag.QosProfile`."""
+    return QosProfile(_ENUM[HistoryPolicy].get(p.history, 'unknown'), int(p.depth),
+                      _ENUM[ReliabilityPolicy].get(p.reliability, 'unknown'),
+                      _ENUM[DurabilityPolicy].get(p.durability, 'unknown'),
+                      _dur(p.deadline), _dur(p.lifespan),
+                      _ENUM[LivelinessPolicy].get(p.liveliness, 'unknown'),
+                      _dur(p.liveliness_lease_duration), bool(p.avoid_ros_namespace_conventions))
+
+
+def msg_class(msgtype: str) -> type:
+    """``pkg/msg/Type`` -> the generated Python class."""
+    pkg, ns, name = msgtype.split('/')
+    return getattr(import_module(f'{pkg}.{ns}'), name)
+
+
+def _param_value(v: Any) -> Any:
+    t = v.type
+    return {ParameterType.PARAMETER_BOOL: lambda: v.bool_value,
+            ParameterType.PARAMETER_INTEGER: lambda: v.integer_value,
+            ParameterType.PARAMETER_DOUBLE: lambda: v.double_value,
+            ParameterType.PARAMETER_STRING: lambda: v.string_value,
+            ParameterType.PARAMETER_BYTE_ARRAY: lambda: [int(b) for b in v.byte_array_value],
+            ParameterType.PARAMETER_BOOL_ARRAY: lambda: list(v.bool_array_value),
+            ParameterType.PARAMETER_INTEGER_ARRAY: lambda: list(v.integer_array_value),
+            ParameterType.PARAMETER_DOUBLE_ARRAY: lambda: list(v.double_array_value),
+            ParameterType.PARAMETER_STRING_ARRAY: lambda: list(v.string_array_value),
+            }.get(t, lambda: None)()
+
+
+class Recorder(Node):
+    """The recording node; :meth:`close` finishes the bag."""
+
+    def __init__(self, output_override: str | None = None) -> None:
+        super().__init__(topics.RECORDER_NODE)
+        d = self.declare_parameter
+        d('output', '')
+        d('overwrite', False)
+        d('topics', list(topics.PACKAGE_TOPICS))
+        d('run_name', '')
+        d('controller_type', '')
+        d('seed', 0)
+        d('metadata_json', '')
+        d('split_size_mb', 0.0)
+        d('split_duration', 0.0)
+        d('compression', 'zstd')
+        d('chunk_size', 1 << 20)
+        d('nominal_period', 1e-3)
+        d('param_delay', 1.0)
+        d('param_timeout', 2.0)
+        g = self.get_parameter
+        out = output_override or g('output').value or \
+            datetime.now().strftime('tsmc_%Y_%m_%d-%H_%M_%S')
+        try:
+            extra = json.loads(g('metadata_json').value) if g('metadata_json').value else {}
+        except ValueError as exc:
+            raise TsmcError(f'metadata_json is not JSON: {exc}') from exc
+        if not isinstance(extra, dict):
+            raise TsmcError('metadata_json must be a JSON object')
+        self.period_ns = int(round(g('nominal_period').value * 1e9))
+        self.param_timeout = float(g('param_timeout').value)
+        names = list(g('topics').value)
+        unknown = [t for t in names if t not in topics.PACKAGE_TOPICS]
+        self.types: dict[str, str] = {t: topics.PACKAGE_TOPICS[t] for t in names
+                                      if t in topics.PACKAGE_TOPICS}
+        for t in unknown:   # other topics: the type comes from the graph
+            types = dict(self.get_topic_names_and_types()).get(t)
+            if not types:
+                raise TsmcError(f'topic {t} is not a tsmc_ros topic and has no publisher yet, '
+                                'so its type is unknown; start its publisher first')
+            self.types[t] = types[0]
+        self.writer = BagWriter(Path(out), WriterOptions(
+            compression=g('compression').value, chunk_size=int(g('chunk_size').value),
+            split_size=int(g('split_size_mb').value * 1e6),
+            split_duration=int(g('split_duration').value * 1e9),
+            overwrite=bool(g('overwrite').value)))
+        self.meta: dict[str, Any] = {
+            'controller_type': g('controller_type').value, 'run_name': g('run_name').value,
+            'seed': int(g('seed').value), 'package_version': tsmc_ros.__version__,
+            'recorder': 'tsmc_ros.recorder', **extra}
+        self.params: dict[str, dict[str, Any]] = {}
+        self._pending: dict[str, dict[str, Any]] = {}
+        self._param_deadline = 0.0
+        self.lost = 0
+        self.gaps = 0
+        self.last_js = -1
+        self.received: dict[str, int] = {t: 0 for t in self.types}
+        self.subs = []
+        for t, ty in self.types.items():
+            qos = self._subscription_qos(t)
+            cb = self._make_cb(t)
+            ev = SubscriptionEventCallbacks(message_lost=self._on_lost)
+            self.subs.append(self.create_subscription(msg_class(ty), t, cb, qos, raw=True,
+                                                      event_callbacks=ev))
+        self.diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._param_timer = self.create_timer(max(0.05, g('param_delay').value),
+                                              self._early_params)
+        self.create_timer(0.05, lambda: self._pending and self._param_step())
+        self.t_start = time.monotonic()
+
+    # -- QoS -------------------------------------------------------------------------------
+    def _subscription_qos(self, topic: str) -> QoSProfile:
+        """Reliable/volatile unless publishers already visible all offer something else."""
+        pubs = self.get_publishers_info_by_topic(topic)
+        rel = ReliabilityPolicy.RELIABLE
+        dur = DurabilityPolicy.VOLATILE
+        if pubs:
+            if any(p.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for p in pubs):
+                rel = ReliabilityPolicy.BEST_EFFORT
+            if all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs):
+                dur = DurabilityPolicy.TRANSIENT_LOCAL
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=topics.DEPTH_1KHZ,
+                          reliability=rel, durability=dur)
+
+    def _offered(self, topic: str) -> list[QosProfile]:
+        return [qos_of(p.qos_profile) for p in self.get_publishers_info_by_topic(topic)
+                if p.node_name != self.get_name()]
+
+    # -- messages ---------------------------------------------------------------------------
+    def _make_cb(self, topic: str) -> Any:
+        w = self.writer
+        is_js = topic == topics.JOINT_STATES
+        received = self.received
+        types = self.types
+
+        def cb(data: bytes) -> None:
+            now = time.time_ns()
+            if topic not in w.topics:
+                w.add_topic(topic, types[topic], self._offered(topic))
+            w.write(topic, data, now)
+            received[topic] += 1
+            if is_js:
+                s = header_stamp_ns(data)
+                if self.last_js >= 0 and s > self.last_js:
+                    missing = round((s - self.last_js) / self.period_ns) - 1
+                    if missing > 0:
+                        self.gaps += missing
+                if s > self.last_js:
+                    self.last_js = s
+        return cb
+
+    def _on_lost(self, info: Any) -> None:
+        self.lost += int(info.total_count_change)
+
+    @property
+    def drops(self) -> int:
+        return self.lost + self.gaps
+
+    def _publish_diagnostics(self) -> None:
+        if not self.context.ok():
+            return
+        st = DiagnosticStatus(name=f'{self.get_name()}: recording',
+                              hardware_id=str(self.writer.path))
+        st.level = DiagnosticStatus.OK if self.drops == 0 else DiagnosticStatus.WARN
+        st.message = f'{self.writer.message_count} messages, {self.drops} drops'
+        kv = {'messages': self.writer.message_count, 'message_lost_events': self.lost,
+              'joint_states_gaps': self.gaps, 'bytes': self.writer.bytes_written(),
+              'files': len(self.writer.files)}
+        kv.update({f'count {t}': n for t, n in self.received.items()})
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in kv.items()]
+        msg = DiagnosticArray(status=[st])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag.publish(msg)
+
+    # -- parameters of the other nodes ------------------------------------------------------
+    def _early_params(self) -> None:
+        self._param_timer.cancel()
+        self.collect_parameters(None)
+
+    def collect_parameters(self, executor: Any, timeout: float | None = None) -> None:
+        """Read every other node's parameters (list_parameters, then get_parameters).
+
+        A small state machine stepped by a 50 ms timer, so nothing blocks the message path: a
+        new service client is only usable once discovery matched it. With ``executor`` (at
+        shutdown) spin it until done or ``param_timeout`` elapsed."""
+        timeout = self.param_timeout if timeout is None else timeout
+        for name, ns in self.get_node_names_and_namespaces():
+            full = ns.rstrip('/') + '/' + name
+            if name == self.get_name() or name.startswith('_') or full in self._pending:
+                continue
+            self._pending[full] = {'stage': 'list', 'client': self.create_client(
+                ListParameters, f'{full}/list_parameters')}
+        self._param_deadline = time.monotonic() + timeout
+        if executor is not None:
+            while self._pending and time.monotonic() < self._param_deadline:
+                executor.spin_once(timeout_sec=0.02)
+            self._param_step()
+
+    def _param_step(self) -> None:
+        expired = time.monotonic() >= self._param_deadline
+        for full, st in list(self._pending.items()):
+            c = st['client']
+            if st['stage'] in ('list', 'get') and c.service_is_ready():
+                req = ListParameters.Request() if st['stage'] == 'list' else \
+                    GetParameters.Request(names=st['names'])
+                st['future'] = c.call_async(req)
+                st['stage'] += 'ing'
+            elif st['stage'] in ('listing', 'geting') and st['future'].done():
+                res = st['future'].result()
+                self.destroy_client(c)
+                if res is None:
+                    del self._pending[full]
+                elif st['stage'] == 'listing':
+                    st.update(stage='get', names=list(res.result.names),
+                              client=self.create_client(GetParameters,
+                                                        f'{full}/get_parameters'))
+                else:
+                    self.params[full] = {n: _param_value(v)
+                                         for n, v in zip(st['names'], res.values)}
+                    del self._pending[full]
+                continue
+            if expired and full in self._pending:
+                self.destroy_client(st['client'])
+                del self._pending[full]
+
+    # -- close ------------------------------------------------------------------------------
+    def stop_subscriptions(self) -> None:
+        for s in self.subs:
+            self.destroy_subscription(s)
+        self.subs = []
+
+    def close(self) -> None:
+        """Write the metadata and finish the bag."""
+        for t, ty in self.types.items():   # topics without messages still get a channel
+            if t not in self.writer.topics:
+                self.writer.add_topic(t, ty, self._offered(t))
+        self.meta.update({
+            'parameters': self.params,
+            'drops': {'total': self.drops, 'message_lost_events': self.lost,
+                      'joint_states_gaps': self.gaps},
+            'received': self.received,
+            'recorded_seconds_wall': round(time.monotonic() - self.t_start, 3),
+        })
+        self.writer.set_custom(self.meta)
+        self.writer.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``tsmc recorder [--output DIR] [--overwrite] [--ros-args ...]``."""
+    argv = sys.argv[1:] if argv is None else argv
+    ap = argparse.ArgumentParser(prog='tsmc recorder', description=__doc__.split('\n')[0])
+    ap.add_argument('--output', '-o', help='bag directory (overrides the output parameter)')
+    args = ap.parse_args(remove_ros_args(['tsmc recorder', *argv])[1:])
+    rclpy.init(args=['tsmc recorder', *argv], signal_handler_options=SignalHandlerOptions.NO)
+    stop = {'sig': 0}
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        stop['sig'] = signum
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    node = None
+    rc = 0
+    executor = EventsExecutor()
+    try:
+        node = Recorder(args.output)
+        executor.add_node(node)
+        print(READY_TEXT.format(n=len(node.types), path=node.writer.path), flush=True)
+        while not stop['sig'] and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+        # drain what the middleware already received, then stop taking new messages
+        t_end = time.monotonic() + 0.3
+        before = -1
+        while time.monotonic() < t_end and before != node.writer.message_count:
+            before = node.writer.message_count
+            executor.spin_once(timeout_sec=0.02)
+        node.stop_subscriptions()
+        node.collect_parameters(executor)
+    except TsmcError as exc:
+        print(f'tsmc recorder: error: {exc}', file=sys.stderr)
+        rc = 1
+    finally:
+        if node is not None:
+            try:
+                node.close()
+                print(f'tsmc_recorder: closed {node.writer.path}: {node.writer.message_count} '
+                      f'messages, {node.drops} drops', flush=True)
+            except TsmcError as exc:
+                print(f'tsmc recorder: error closing the bag: {exc}', file=sys.stderr)
+                rc = 1
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return rc
+
+
+if __name__ == '__main__':
+    sys.exit(main())
