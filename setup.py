@@ -20,6 +20,7 @@ EXECUTABLES = {
     'replay': 'tsmc_ros.replay:main',
     'metrics': 'tsmc_ros.metrics_cli:main',
     'experiment': 'tsmc_ros.experiment:main',
+    'composed': 'tsmc_ros.composed:main',
     'bench': 'tsmc_ros.bench:main',
 }
 

@@ -12,7 +12,7 @@ import pytest
 
 from conftest import ROOT
 
-EXECUTABLES = ('tsmc', 'sim_driver', 'controller', 'recorder', 'replay', 'metrics',
+EXECUTABLES = ('tsmc', 'sim_driver', 'controller', 'composed', 'recorder', 'replay', 'metrics',
                'experiment', 'bench')
 IGNORE = shutil.ignore_patterns('.venv', '.git', 'build', 'install', 'log', 'results',
                                 '__pycache__', '*.egg-info', '.pytest_cache')

@@ -14,6 +14,7 @@ from typing import Callable
 SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     'sim-driver': ('sim_driver.driver_node', 'main', 'PyBullet arm with DC-motor drives (ROS node)'),
     'controller': ('tsmc_ros.controller_node', 'main', 'TSMC / LSMC / PD controller (ROS node)'),
+    'composed': ('tsmc_ros.composed', 'main', 'sim-driver and controller in one process'),
     'recorder': ('tsmc_ros.recorder', 'main', 'record topics to a rosbag2 MCAP bag (ROS node)'),
     'replay': ('tsmc_ros.replay', 'main', 'republish a bag with its original timing'),
     'metrics': ('tsmc_ros.metrics_cli', 'main', "the paper's indices and figures from bags"),

@@ -1,0 +1,137 @@
+"""In-process backend: the same plant and controller objects as the ROS nodes, in a plain loop.
+
+No DDS, no executor: for fast parameter sweeps, and as the reference the lockstep ROS run must
+match step for step (same floats: the nodes call the very same :class:`ArmPlant`,
+:class:`ReferenceManager` and :class:`ControlLoop` methods, in the same order).
+
+Per sample k (ARCHITECTURE.md): y_k = plant.measure(); q_d = reference(t_k);
+u_k = loop.step(t_k, y_k, q_d); plant.step(u_k).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sim_driver.plant import ArmPlant, PlantParams
+from tsmc_ros import __version__, topics
+from tsmc_ros.core.controllers import Reference, make_control_loop
+from tsmc_ros.core.trajectory import ReferenceManager
+
+Array = NDArray[np.float64]
+
+
+@dataclass
+class RunData:
+    """Arrays of one run, one row per sample (shape (K,) or (K, n))."""
+
+    controller_type: str
+    stamp_ns: NDArray[np.int64]
+    y: Array            # measured (quantized) positions (rad)
+    q: Array            # true positions (rad)
+    q_dot: Array        # true velocities (rad/s)
+    q_d: Array          # reference (rad)
+    q_d_dot: Array
+    q_d_ddot: Array
+    e: Array            # q_d - y (rad)
+    e_dot: Array
+    S: Array
+    nn: Array           # W^T phi (A)
+    feedback: Array
+    robust: Array
+    w_norm: Array
+    u: Array            # commanded current (A)
+    current: Array      # applied current after clamp / lag over the previous period (A)
+    tau: Array          # joint torque delivered (N m)
+    wall_time: float
+    saturation_count: int
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def t(self) -> Array:
+        return self.stamp_ns * 1e-9
+
+
+def run(controller_type: str, duration: float, *, plant_params: PlantParams | None = None,
+        controller_params: dict[str, Any] | None = None, seed: int = 0,
+        reference: str = 'paper',
+        progress: Callable[[float], None] | None = None) -> RunData:
+    """Simulate ``duration`` s of sim time with ``controller_type`` (tsmc, lsmc, pd)."""
+    pp = plant_params or PlantParams.default()
+    period_ns = pp.period_ns
+    # Samples 0..N inclusive, N = duration / T: the driver publishes (and the controller answers)
+    # the sample at t = duration before it exits.
+    steps = int(round(duration * 1e9 / period_ns)) + 1
+    n = pp.n
+    loop = make_control_loop(controller_type, controller_params or {}, joint_count=n,
+                             period=period_ns * 1e-9)
+    manager = ReferenceManager(n, reference)
+    names = ('y', 'q', 'q_dot', 'q_d', 'q_d_dot', 'q_d_ddot', 'e', 'e_dot', 'S', 'nn',
+             'feedback', 'robust', 'w_norm', 'u', 'current', 'tau')
+    rec = {k: np.zeros((steps, n)) for k in names}
+    stamps = np.arange(steps, dtype=np.int64) * period_ns
+    zero = np.zeros(n)
+    t_wall = time.perf_counter()
+    with ArmPlant(pp, seed=seed) as plant:
+        plant.reset()
+        for k in range(steps):
+            s_ns = int(stamps[k])
+            y = plant.measure()
+            rec['y'][k], rec['q'][k], rec['q_dot'][k] = y, plant.q, plant.q_dot
+            rec['tau'][k], rec['current'][k] = plant.tau_joint, plant.current  # as published
+            sp = manager.sample(s_ns, y)
+            if sp is None:
+                u = zero
+            else:
+                out = loop.step(s_ns, y, Reference(sp.q_d, sp.q_d_dot, sp.q_d_ddot))
+                u = out.u
+                rec['q_d'][k], rec['q_d_dot'][k], rec['q_d_ddot'][k] = sp.q_d, sp.q_d_dot, sp.q_d_ddot
+                for key in ('e', 'e_dot', 'S', 'nn', 'feedback', 'robust', 'w_norm'):
+                    rec[key][k] = getattr(out, key)
+            rec['u'][k] = u
+            if k + 1 < steps:
+                plant.step(u)
+            if progress is not None and k % 1000 == 0:
+                progress(s_ns * 1e-9)
+        sat = plant.saturation_count
+    return RunData(controller_type=controller_type, stamp_ns=stamps,
+                   wall_time=time.perf_counter() - t_wall, saturation_count=sat, **rec)
+
+
+# Topic -> (position, velocity, effort) fields of RunData, as the nodes publish them.
+_BAG_TOPICS: dict[str, tuple[str | None, str | None, str | None]] = {
+    topics.JOINT_STATES: ('y', None, 'tau'),
+    topics.GROUND_TRUTH: ('q', 'q_dot', 'current'),
+    topics.CURRENT_CMD: (None, None, 'u'),
+    topics.REFERENCE: ('q_d', 'q_d_dot', 'q_d_ddot'),
+    topics.TRACKING: ('e', 'e_dot', 'S'),
+    topics.CONTROL_TERMS: ('nn', 'feedback', 'robust'),
+    topics.NETWORK: ('w_norm', None, None),
+}
+
+
+def write_bag(path: Path, data: RunData, metadata: dict[str, Any],
+              joint_names: tuple[str, ...] = topics.JOINT_NAMES) -> Path:
+    """Write ``data`` as the bag a recorded ROS run would give (same topics, types, fields)."""
+    from tsmc_ros.bag import BagWriter, QosProfile, WriterOptions, encode_joint_state
+
+    qos = [QosProfile(depth=topics.DEPTH_1KHZ)]
+    with BagWriter(Path(path), WriterOptions(overwrite=True)) as w:
+        for name in _BAG_TOPICS:
+            w.add_topic(name, 'sensor_msgs/msg/JointState', qos)
+        cols = {name: tuple(None if f is None else getattr(data, f) for f in fields)
+                for name, fields in _BAG_TOPICS.items()}
+        for k, s_ns in enumerate(data.stamp_ns.tolist()):
+            for name, (pos, vel, eff) in cols.items():
+                w.write(name, encode_joint_state(
+                    s_ns, joint_names,
+                    () if pos is None else pos[k].tolist(),
+                    () if vel is None else vel[k].tolist(),
+                    () if eff is None else eff[k].tolist()), s_ns)
+        w.set_custom({**metadata, 'package_version': __version__,
+                      'saturation_count': data.saturation_count})
+    return Path(path)
