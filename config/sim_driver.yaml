@@ -13,7 +13,8 @@ sim_driver:
     lockstep_timeout: 1.0       # lockstep: wall s to wait for a sample's command
     lockstep_retries: 3         # lockstep: re-publications of the sample within that wait
     startup_timeout: 30.0       # wall s to wait for discovery (and, lockstep, the first command)
-    wait_for_subscribers: 1     # /joint_states subscribers needed before sample 0
+    wait_for_subscribers: 1     # matched /joint_states subscribers needed before sample 0
+    wait_for_recorder: false    # also wait for matched readers of /clock and the ground truth
     deadline: 0.8               # realtime: command deadline as a fraction of the period
     publish_velocity: false     # fill /joint_states velocity with (y_k - y_k-1) / T
     diagnostics_period: 1.0     # wall s between /diagnostics messages

@@ -65,6 +65,7 @@ class DriverParams:
     lockstep_retries: int = 3        # re-publications of a sample within lockstep_timeout
     startup_timeout: float = 30.0    # wall s for discovery and (lockstep) the first command
     wait_for_subscribers: int = 1    # /joint_states subscribers before sample 0; 0 = do not wait
+    wait_for_recorder: bool = False  # also wait for a matched reader of /clock and ground truth
     deadline: float = 0.8            # realtime: fraction of T for the command to arrive
     publish_velocity: bool = False
     diagnostics_period: float = 1.0  # wall s
@@ -157,7 +158,8 @@ class SimDriver(Node):
         self._pub_js = self.create_publisher(JointState, topics.JOINT_STATES, qos)
         self._pub_gt = self.create_publisher(JointState, topics.GROUND_TRUTH, qos)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        self.create_subscription(JointState, topics.CURRENT_CMD, self._on_command, qos)
+        self._sub_cmd = self.create_subscription(JointState, topics.CURRENT_CMD,
+                                                 self._on_command, qos)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/pause', self._on_pause)
 
@@ -343,22 +345,32 @@ class SimDriver(Node):
             ex.spin_once(timeout_sec=max(rem - SPIN_OVERHEAD_S, 1e-6))
 
     def _wait_discovery(self, ex: Any) -> None:
+        """Wait for matched endpoints (not just graph entries) before sample 0.
+
+        /joint_states needs ``wait_for_subscribers`` matched readers and the command topic a
+        matched writer; with ``wait_for_recorder`` /clock and the ground truth need a matched
+        reader too, so that a recorder gets sample 0 of every topic.
+        """
         need = self.dp.wait_for_subscribers
         if need == 0:
             return
         end = time.perf_counter() + self.dp.startup_timeout
         while not self._stop:
-            pubs = self.count_publishers(topics.CURRENT_CMD)
-            subs = self.count_subscribers(topics.JOINT_STATES)
-            if pubs >= 1 and subs >= need:
+            pubs = self._sub_cmd.get_publisher_count()
+            subs = self._pub_js.get_subscription_count()
+            rec_ok = (not self.dp.wait_for_recorder
+                      or (self._pub_clock.get_subscription_count() >= 1
+                          and self._pub_gt.get_subscription_count() >= 1))
+            if pubs >= 1 and subs >= need and rec_ok:
                 return
             if time.perf_counter() > end:
                 self.get_logger().warning(
-                    f'startup_timeout {self.dp.startup_timeout:g} s: {pubs} publisher(s) of '
-                    f'{topics.CURRENT_CMD}, {subs} subscriber(s) of {topics.JOINT_STATES} '
-                    f'(wanted 1 and {need}); starting anyway')
+                    f'startup_timeout {self.dp.startup_timeout:g} s: {pubs} matched publisher(s) '
+                    f'of {topics.CURRENT_CMD}, {subs} matched subscriber(s) of '
+                    f'{topics.JOINT_STATES} (wanted 1 and {need}), recorder matched: {rec_ok}; '
+                    'starting anyway')
                 return
-            ex.spin_once(timeout_sec=0.05)
+            ex.spin_once(timeout_sec=0.01)
 
     def _wait_lockstep(self, ex: Any, total_s: float) -> None:
         slice_ns = int(self.dp.lockstep_timeout / (self.dp.lockstep_retries + 1) * 1e9)

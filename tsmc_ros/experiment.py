@@ -40,6 +40,9 @@ from tsmc_ros.errors import NodeStartError, ParameterError, TsmcError
 
 DEFAULT_DURATION = 8 * np.pi          # s: two periods of the slowest reference sinusoid (0.5 rad/s)
 RECORDER_READY = 'tsmc_recorder: ready'  # printed by tsmc_ros.recorder once subscribed
+# Controller topics the recorder must be matched to before the driver publishes sample 0.
+CONTROLLER_TOPICS = (topics.CURRENT_CMD, topics.REFERENCE, topics.TRACKING,
+                     topics.CONTROL_TERMS, topics.NETWORK)
 BACKENDS = ('ros', 'composed', 'inprocess')
 
 # Robustness scenarios (issue: faults and robustness): plant parameter overrides.
@@ -160,6 +163,26 @@ def _wait_for_line(proc: Proc, text: str, timeout: float) -> None:
                          f'its log ({proc.log_path}):\n{proc.tail()}')
 
 
+def _wait_for_matched(rec: Proc, names: tuple[str, ...], timeout: float,
+                      others: list[Proc]) -> None:
+    """Wait until the recorder printed a matched publisher for every topic in ``names``."""
+    end = time.monotonic() + timeout
+    missing = list(names)
+    while time.monotonic() < end:
+        text = rec.log_text()
+        missing = [t for t in names if f'matched {t} publishers=' not in text]
+        if not missing:
+            return
+        for p in (rec, *others):
+            if not p.alive():
+                raise NodeStartError(f'{p.name} exited with code {p.popen.returncode} during '
+                                     f'start-up; its log ({p.log_path}):\n{p.tail()}')
+        time.sleep(0.02)
+    raise NodeStartError(f'the recorder did not match publishers of {missing} within '
+                         f'{timeout:.0f} s; controller or DDS discovery failed. Recorder log '
+                         f'({rec.log_path}):\n{rec.tail()}')
+
+
 def run_ros(controller: str, args: argparse.Namespace, bag: Path, plant_overrides: dict[str, Any],
             env: dict[str, str]) -> RunResult:
     """One controller over real ROS processes; returns when the driver has finished."""
@@ -175,7 +198,8 @@ def run_ros(controller: str, args: argparse.Namespace, bag: Path, plant_override
         procs.append(rec)
         _wait_for_line(rec, RECORDER_READY, args.startup_timeout)
         driver_params = {'mode': args.mode, 'duration': float(args.duration), 'seed': args.seed,
-                         'wait_for_subscribers': 2, **plant_overrides}
+                         'wait_for_subscribers': 2, 'wait_for_recorder': True,
+                         **plant_overrides}
         ctrl_args = ['--ros-args', '--params-file', str(config_path(controller)),
                      *_ros_args({'controller_type': controller})]
         if args.backend == 'composed':
@@ -183,8 +207,13 @@ def run_ros(controller: str, args: argparse.Namespace, bag: Path, plant_override
                                      '--driver-args', '--ros-args',
                                      *_ros_args(driver_params)], env, log_dir)
             procs.append(drv)
+            # composed: the driver waits for the recorder's matched /joint_states reader; the
+            # controller's writers live in the same participant, matched in the same exchange.
+            _wait_for_matched(rec, CONTROLLER_TOPICS, args.startup_timeout, [drv])
         else:
-            procs.append(start('controller', ['controller', *ctrl_args], env, log_dir))
+            ctrl = start('controller', ['controller', *ctrl_args], env, log_dir)
+            procs.append(ctrl)
+            _wait_for_matched(rec, CONTROLLER_TOPICS, args.startup_timeout, [ctrl])
             drv = start('sim_driver', ['sim-driver', '--ros-args', *_ros_args(driver_params)],
                         env, log_dir)
             procs.append(drv)

@@ -52,6 +52,7 @@ from tsmc_ros.bag import BagWriter, QosProfile, WriterOptions, header_stamp_ns
 from tsmc_ros.errors import TsmcError
 
 READY_TEXT = 'tsmc_recorder: ready, recording {n} topics to {path}'
+MATCHED_TEXT = 'tsmc_recorder: matched {topic} publishers={n}'
 _ENUM = {HistoryPolicy: {HistoryPolicy.KEEP_LAST: 'keep_last', HistoryPolicy.KEEP_ALL: 'keep_all',
                          HistoryPolicy.SYSTEM_DEFAULT: 'system_default'},
          ReliabilityPolicy: {ReliabilityPolicy.RELIABLE: 'reliable',
@@ -173,7 +174,19 @@ class Recorder(Node):
         self._param_timer = self.create_timer(max(0.05, g('param_delay').value),
                                               self._early_params)
         self.create_timer(0.05, lambda: self._pending and self._param_step())
+        # Matched publishers per topic, printed when they change (MATCHED_TEXT): the experiment
+        # starts the driver only once the recorder is matched to every controller topic, since
+        # graph discovery can run ahead of endpoint matching by a second here.
+        self.matched: dict[str, int] = {t: 0 for t in self.types}
+        self.create_timer(0.02, self._check_matched)
         self.t_start = time.monotonic()
+
+    def _check_matched(self) -> None:
+        for t, sub in zip(self.types, self.subs):
+            n = sub.get_publisher_count()
+            if n != self.matched[t]:
+                self.matched[t] = n
+                print(MATCHED_TEXT.format(topic=t, n=n), flush=True)
 
     # -- QoS -------------------------------------------------------------------------------
     def _subscription_qos(self, topic: str) -> QoSProfile:
