@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from sim_driver.plant import ArmPlant, PlantParams
 from tsmc_ros import __version__, topics
-from tsmc_ros.core.controllers import Reference, make_control_loop
+from tsmc_ros.core.controllers import make_control_loop
 from tsmc_ros.core.trajectory import ReferenceManager
 
 Array = NDArray[np.float64]
@@ -87,7 +87,7 @@ def run(controller_type: str, duration: float, *, plant_params: PlantParams | No
             if sp is None:
                 u = zero
             else:
-                out = loop.step(s_ns, y, Reference(sp.q_d, sp.q_d_dot, sp.q_d_ddot))
+                out = loop.step(s_ns, y, sp)
                 u = out.u
                 rec['q_d'][k], rec['q_d_dot'][k], rec['q_d_ddot'][k] = sp.q_d, sp.q_d_dot, sp.q_d_ddot
                 for key in ('e', 'e_dot', 'S', 'nn', 'feedback', 'robust', 'w_norm'):

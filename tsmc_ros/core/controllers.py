@@ -25,6 +25,7 @@ from tsmc_ros.core.filters import DirtyDerivative, DirtyDerivativeParams
 from tsmc_ros.core.manifold import (LinearManifold, TerminalManifold, odd_ratio,
                                     positive_vector, sig)
 from tsmc_ros.core.rbf import RBFNetwork, RBFParams
+from tsmc_ros.core.trajectory import Setpoint
 from tsmc_ros.errors import ParameterError
 
 Array = NDArray[np.float64]
@@ -33,13 +34,9 @@ CONTROLLER_TYPES: tuple[str, ...] = ('tsmc', 'lsmc', 'pd')
 PARAMS_NODE = 'tsmc_controller'
 
 
-@dataclass(frozen=True)
-class Reference:
-    """Desired trajectory sample: q_d (rad), q_d_dot (rad/s), q_d_ddot (rad/s^2), each (n,)."""
-
-    q_d: Array
-    q_d_dot: Array
-    q_d_ddot: Array
+# The desired-trajectory sample of the laws is the trajectory module's Setpoint: q_d (rad),
+# q_d_dot (rad/s), q_d_ddot (rad/s^2), each (n,). One class, two names.
+Reference = Setpoint
 
 
 @dataclass
