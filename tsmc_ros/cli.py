@@ -15,6 +15,8 @@ SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     'sim-driver': ('sim_driver.driver_node', 'main', 'PyBullet arm with DC-motor drives (ROS node)'),
     'controller': ('tsmc_ros.controller_node', 'main', 'TSMC / LSMC / PD controller (ROS node)'),
     'composed': ('tsmc_ros.composed', 'main', 'sim-driver and controller in one process'),
+    'send-trajectory': ('tsmc_ros.send_trajectory', 'main',
+                        'publish one JointTrajectory to the controller'),
     'recorder': ('tsmc_ros.recorder', 'main', 'record topics to a rosbag2 MCAP bag (ROS node)'),
     'replay': ('tsmc_ros.replay', 'main', 'republish a bag with its original timing'),
     'metrics': ('tsmc_ros.metrics_cli', 'main', "the paper's indices and figures from bags"),

@@ -150,6 +150,40 @@ class RunResult:
         return self.sim_time / self.wall_time if self.wall_time > 0 else float('nan')
 
 
+class DiagnosticsMonitor:
+    """Follows the driver's /diagnostics (1 Hz) for progress; one rclpy context per run."""
+
+    def __init__(self, env: dict[str, str]) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.context import Context
+
+        # This process is a DDS participant too: same loopback-only discovery as its children.
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        self.ctx = Context()
+        rclpy.init(context=self.ctx, domain_id=int(env['ROS_DOMAIN_ID']))
+        self.node = rclpy.create_node('tsmc_experiment_monitor', context=self.ctx)
+        self.values: dict[str, str] = {}
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag, 10)
+        from rclpy.executors import SingleThreadedExecutor
+        self.ex = SingleThreadedExecutor(context=self.ctx)   # 1 Hz traffic: any executor will do
+        self.ex.add_node(self.node)
+
+    def _on_diag(self, msg: Any) -> None:
+        for st in msg.status:
+            if st.name.startswith(topics.DRIVER_NODE):
+                self.values = {kv.key: kv.value for kv in st.values}
+
+    def spin(self, seconds: float) -> None:
+        self.ex.spin_once(timeout_sec=seconds)
+
+    def close(self) -> None:
+        import rclpy
+        self.ex.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
 def _wait_for_line(proc: Proc, text: str, timeout: float) -> None:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -220,7 +254,9 @@ def run_ros(controller: str, args: argparse.Namespace, bag: Path, plant_override
         t0 = time.monotonic()
         last_report = t0
         deadline = t0 + args.run_timeout
+        monitor = DiagnosticsMonitor(env)
         while drv.alive():
+            monitor.spin(0.05)
             for p in procs:
                 if p is not drv and not p.alive():
                     raise NodeStartError(f'{p.name} died (exit code {p.popen.returncode}) during '
@@ -231,8 +267,11 @@ def run_ros(controller: str, args: argparse.Namespace, bag: Path, plant_override
                                      f'{args.run_timeout:.0f} s; driver log:\n{drv.tail()}')
             if time.monotonic() - last_report > 5.0:
                 last_report = time.monotonic()
-                print(f'  {controller}: {last_report - t0:5.0f} s wall', flush=True)
-            time.sleep(0.05)
+                sim = float(monitor.values.get('sim_time', 'nan'))
+                print(f'  {controller}: t = {sim:6.2f} / {args.duration:.2f} s sim, '
+                      f'{last_report - t0:5.0f} s wall, '
+                      f'{monitor.values.get("achieved_rate_hz", "?")} steps/s', flush=True)
+        monitor.close()
         wall = time.monotonic() - t0
         if drv.popen.returncode != 0:
             raise NodeStartError(f'{drv.name} exited with code {drv.popen.returncode}; its log '
@@ -339,6 +378,24 @@ def _main(args: argparse.Namespace) -> int:
     return 0
 
 
+def driver_diagnostics(bag: Path) -> dict[str, str]:
+    """Key/values of the last sim_driver status recorded in ``bag`` (empty if none)."""
+    from tsmc_ros.bag import iter_raw
+    last: bytes | None = None
+    for m in iter_raw(bag, [topics.DIAGNOSTICS]):
+        if topics.DRIVER_NODE.encode() in m.data:
+            last = m.data
+    if last is None:
+        return {}
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+    msg = deserialize_message(last, DiagnosticArray)
+    for st in msg.status:
+        if st.name.startswith(topics.DRIVER_NODE):
+            return {kv.key: kv.value for kv in st.values}
+    return {}
+
+
 def write_summary(out: Path, args: argparse.Namespace, results: list[RunResult],
                   table: dict[str, Any], total_wall: float) -> None:
     lines = ['# tsmc experiment summary', '',
@@ -351,7 +408,7 @@ def write_summary(out: Path, args: argparse.Namespace, results: list[RunResult],
              'lockstep timeouts | current clamps |',
              '|---|---|---|---|---|---|']
     for r in results:
-        d = table.get('_runs', {}).get(r.controller, {}) if isinstance(table, dict) else {}
+        d = driver_diagnostics(r.bag)
         lines.append(f'| {r.controller} | {r.wall_time:.1f} | {r.real_time_factor:.2f} | '
                      f'{d.get("deadline_misses", "-")} | {d.get("lockstep_timeouts", "-")} | '
                      f'{d.get("clamps", "-")} |')
