@@ -380,20 +380,16 @@ def _main(args: argparse.Namespace) -> int:
 
 def driver_diagnostics(bag: Path) -> dict[str, str]:
     """Key/values of the last sim_driver status recorded in ``bag`` (empty if none)."""
-    from tsmc_ros.bag import iter_raw
-    last: bytes | None = None
-    for m in iter_raw(bag, [topics.DIAGNOSTICS]):
-        if topics.DRIVER_NODE.encode() in m.data:
-            last = m.data
-    if last is None:
-        return {}
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.serialization import deserialize_message
-    msg = deserialize_message(last, DiagnosticArray)
-    for st in msg.status:
-        if st.name.startswith(topics.DRIVER_NODE):
-            return {kv.key: kv.value for kv in st.values}
-    return {}
+
+    from tsmc_ros.bag import iter_raw
+    last: dict[str, str] = {}
+    for m in iter_raw(bag, [topics.DIAGNOSTICS]):
+        for st in deserialize_message(m.data, DiagnosticArray).status:
+            if st.name.startswith(topics.DRIVER_NODE):
+                last = {kv.key: kv.value for kv in st.values}
+    return last
 
 
 def write_summary(out: Path, args: argparse.Namespace, results: list[RunResult],
