@@ -9,13 +9,12 @@ JOINT_NAMES: tuple[str, ...] = ('joint1', 'joint2', 'joint3')
 JOINT_STATES = '/joint_states'                         # sensor_msgs/JointState, driver -> all
 CURRENT_CMD = '/armature_current_cmd'                  # sensor_msgs/JointState, effort = A
 GROUND_TRUTH = '/sim_driver/ground_truth'              # sensor_msgs/JointState: true q, q_dot, current
-DRIVER_VELOCITY = '/sim_driver/velocity_estimate'      # optional, sensor_msgs/JointState
 TRAJECTORY = '/tsmc_controller/joint_trajectory'       # trajectory_msgs/JointTrajectory
 # Controller state, one sensor_msgs/JointState per topic, same stamp as the sample answered:
 REFERENCE = '/tsmc_controller/reference'               # position=q_d, velocity=q_d_dot, effort=q_d_ddot
 TRACKING = '/tsmc_controller/tracking'                 # position=e, velocity=e_dot, effort=S
 CONTROL_TERMS = '/tsmc_controller/control_terms'       # position=W^T phi, velocity=feedback, effort=robust
-NETWORK = '/tsmc_controller/network'                   # position=||W_hat[:, i]||, velocity=phi-sum, effort=-
+NETWORK = '/tsmc_controller/network'                   # position=||W_hat[:, i]||, velocity=sum phi
 CLOCK = '/clock'                                       # rosgraph_msgs/Clock
 DIAGNOSTICS = '/diagnostics'                           # diagnostic_msgs/DiagnosticArray
 
