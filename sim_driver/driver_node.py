@@ -34,6 +34,7 @@ import rclpy
 import rclpy.parameter
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -538,7 +539,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog=prog, description='PyBullet arm with DC-motor drives; parameters via --ros-args '
         '(-p name:=value, --params-file config/sim_driver.yaml).')
-    parser.parse_args(remove_ros_args([prog, *argv])[1:])
+    try:
+        parser.parse_args(remove_ros_args([prog, *argv])[1:])
+    except RCLInvalidROSArgsError as exc:     # e.g. -p name:=<not YAML>: say so, no traceback
+        print(f'{prog}: error: invalid --ros-args: {exc}', file=sys.stderr)
+        return 2
     rclpy.init(args=[prog, *argv], signal_handler_options=SignalHandlerOptions.NO)
     node: SimDriver | None = None
     ex = None

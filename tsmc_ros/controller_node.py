@@ -22,6 +22,7 @@ sample-stamp axis (sim time), so ``header.stamp`` 0 means "from the last sample 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -33,7 +34,11 @@ import rclpy.experimental
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration as RclpyDuration
+from rclpy.signals import SignalHandlerOptions
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -53,6 +58,7 @@ VELOCITY_SOURCES: tuple[str, ...] = ('filter', 'message')
 # Keys that belong to the control law: an override under these prefixes that the law does not
 # know is a typo, and fatal (it would otherwise be silently ignored).
 LAW_PREFIXES: tuple[str, ...] = ('gains.', 'rbf.', 'velocity_filter.')
+FLUSH_TIMEOUT_S = 2.0   # at exit: wait this long at most for subscribers to acknowledge
 _WINDOW = 4096          # compute-time samples kept per diagnostics window (ring buffer)
 
 
@@ -468,6 +474,22 @@ class ControllerNode(LifecycleNode):
         arr.status = [st]
         self.diag_pub.publish(arr)
 
+    def flush_on_exit(self, timeout: float = FLUSH_TIMEOUT_S) -> bool:
+        """Stop answering and wait (<= ``timeout`` s) until every reliable subscriber (the
+        recorder) acknowledged everything published. Without it, a controller stopped right
+        after the driver finished dropped the last ~0.1 s of its topics from a bag whose recorder
+        was behind (seen under load: 141 samples of /armature_current_cmd missing)."""
+        self._active = False
+        end = time.monotonic() + timeout
+        ok = True
+        for p in list(self._pubs):
+            left = max(0.0, end - time.monotonic())
+            ok = p.wait_for_all_acked(RclpyDuration(seconds=left)) and ok
+        if not ok:
+            self.get_logger().warning(f'exit: not every subscriber acknowledged the last '
+                                      f'messages within {timeout:g} s')
+        return ok
+
     @property
     def counters(self) -> dict[str, int]:
         """Event counts since start (also in /diagnostics)."""
@@ -482,13 +504,27 @@ def main(argv: list[str] | None = None) -> int:
         prog=prog, description='TSMC / LSMC / PD controller node (tsmc_controller). Parameters '
         'via --ros-args -p name:=value or --params-file config/controller.yaml and '
         'config/<controller_type>.yaml.')
-    parser.parse_args(remove_ros_args([prog, *argv])[1:])
-    rclpy.init(args=[prog, *argv])
+    try:
+        parser.parse_args(remove_ros_args([prog, *argv])[1:])
+    except RCLInvalidROSArgsError as exc:     # e.g. -p name:=<not YAML>: say so, no traceback
+        print(f'{prog}: error: invalid --ros-args: {exc}', file=sys.stderr)
+        return 2
+    # Own SIGINT/SIGTERM handling (not rclpy's, which shuts the context down at once): the
+    # publishers must outlive the signal long enough to deliver what is queued (flush_on_exit).
+    rclpy.init(args=[prog, *argv], signal_handler_options=SignalHandlerOptions.NO)
+    stop = {'sig': 0}
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        stop['sig'] = signum
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
     node: ControllerNode | None = None
     try:
         try:
             node = ControllerNode()
-        except ParameterError as exc:
+        except (ParameterError, ParameterException) as exc:
+            # ParameterException: rclpy's own, e.g. state_timeout:=abc (string for a double);
+            # its message names the parameter.
             rclpy.logging.get_logger(topics.CONTROLLER_NODE).error(f'bad parameter: {exc}')
             return 2
         if node.p.autostart:
@@ -501,12 +537,13 @@ def main(argv: list[str] | None = None) -> int:
         try:
             # spin_once in a loop, not spin(): EventsExecutor.spin() in rclpy 7.1.6 does not
             # return when SIGINT/SIGTERM shut the context down; spin_once raises then.
-            while rclpy.ok():
+            while rclpy.ok() and not stop['sig']:
                 executor.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:
             executor.shutdown()
+        node.flush_on_exit()
         return 0
     finally:
         if node is not None:

@@ -38,6 +38,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters, ListParameters
+from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -330,7 +331,11 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     ap = argparse.ArgumentParser(prog='tsmc recorder', description=__doc__.split('\n')[0])
     ap.add_argument('--output', '-o', help='bag directory (overrides the output parameter)')
-    args = ap.parse_args(remove_ros_args(['tsmc recorder', *argv])[1:])
+    try:
+        args = ap.parse_args(remove_ros_args(['tsmc recorder', *argv])[1:])
+    except RCLInvalidROSArgsError as exc:     # e.g. -p name:=<not YAML>: say so, no traceback
+        print(f'tsmc recorder: error: invalid --ros-args: {exc}', file=sys.stderr)
+        return 2
     rclpy.init(args=['tsmc recorder', *argv], signal_handler_options=SignalHandlerOptions.NO)
     stop = {'sig': 0}
 

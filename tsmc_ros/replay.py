@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
 from rclpy.experimental import EventsExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -68,7 +69,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--wait-subscribers', type=int, default=0,
                     help='before starting, wait until every publisher has N subscribers')
     ap.add_argument('--wait-timeout', type=float, default=30.0)
-    args = ap.parse_args(remove_ros_args(['tsmc replay', *argv])[1:])
+    try:
+        args = ap.parse_args(remove_ros_args(['tsmc replay', *argv])[1:])
+    except RCLInvalidROSArgsError as exc:     # e.g. -p name:=<not YAML>: say so, no traceback
+        print(f'tsmc replay: error: invalid --ros-args: {exc}', file=sys.stderr)
+        return 2
     if args.rate < 0:
         print('tsmc replay: error: --rate must be >= 0', file=sys.stderr)
         return 2

@@ -1,0 +1,353 @@
+"""Faults over real processes and loopback DDS (issue 8): each node fails safe.
+
+* controller SIGKILLed mid-run: the driver's watchdog zeroes the current ``watchdog_timeout``
+  after the last command (measured on ``/joint_states`` effort), and the driver keeps publishing;
+* driver SIGKILLed: the controller goes stale after ``state_timeout``, publishes nothing, and
+  answers a new driver from its first sample as a new run (same commands as the first run);
+* recorder SIGINT / SIGTERM mid-stream: the bag reads back (rosbags, directory read) with every
+  message published before the signal, counted against the publisher's own count;
+* same-seed lockstep reruns of ``tsmc experiment``: identical bag contents.
+
+Measured figures are printed (``pytest -s``) as ``FIGURE name = value`` for docs/RELIABILITY.md.
+"""
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, IO
+
+import numpy as np
+import pytest
+
+from conftest import tsmc_cmd
+from tsmc_ros import topics
+
+MS = 1_000_000
+
+def figure(name: str, value: object) -> None:
+    print(f'FIGURE {name} = {value}')
+
+
+def stamp_ns(msg: Any) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+class Proc:
+    """A ``tsmc`` subprocess logging to a file."""
+
+    def __init__(self, log: Path, env: dict[str, str], *args: str) -> None:
+        self.log = log
+        self._fh: IO[str] = open(log, 'w')
+        self.p = subprocess.Popen(tsmc_cmd(*args), env=env, stdout=self._fh,
+                                  stderr=subprocess.STDOUT, text=True)
+
+    def text(self) -> str:
+        if not self._fh.closed:
+            self._fh.flush()
+        return self.log.read_text(errors='replace')
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 20.0) -> int:
+        if self.p.poll() is None and not self._fh.closed:
+            self.p.send_signal(sig)
+            try:
+                self.p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait(5)
+        self._fh.close()
+        return int(self.p.returncode)
+
+
+class Listener:
+    """Test-side node: records what it hears, with arrival times (perf_counter, s)."""
+
+    def __init__(self, ctx: Any, js: bool = True) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.experimental import EventsExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import JointState
+
+        self.node = rclpy.create_node('fault_listener', context=ctx)
+        qos = QoSProfile(depth=topics.DEPTH_1KHZ, reliability=ReliabilityPolicy.RELIABLE)
+        self.js: list[tuple[int, list[float], float]] = []      # stamp, effort, arrival
+        self.cmd: list[tuple[int, list[float], float]] = []
+        self.diag: dict[str, list[tuple[float, str, dict[str, str]]]] = {}
+        if js:
+            self.node.create_subscription(
+                JointState, topics.JOINT_STATES,
+                lambda m: self.js.append((stamp_ns(m), list(m.effort), time.perf_counter())), qos)
+        self.node.create_subscription(
+            JointState, topics.CURRENT_CMD,
+            lambda m: self.cmd.append((stamp_ns(m), list(m.effort), time.perf_counter())), qos)
+
+        def on_diag(m: Any) -> None:
+            for st in m.status:
+                self.diag.setdefault(st.hardware_id, []).append(
+                    (time.perf_counter(), st.message, {kv.key: kv.value for kv in st.values}))
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, 100)
+        self.ex = EventsExecutor(context=ctx)
+        self.ex.add_node(self.node)
+
+    def spin_until(self, cond: Callable[[], bool], timeout: float, what: str,
+                   procs: tuple[Proc, ...] = ()) -> None:
+        end = time.monotonic() + timeout
+        while not cond():
+            for p in procs:
+                if p.p.poll() is not None:
+                    raise AssertionError(f'{p.log.name} exited ({p.p.returncode}) while waiting '
+                                         f'for {what}:\n{p.text()}')
+            if time.monotonic() > end:
+                logs = '\n'.join(f'--- {p.log.name}\n{p.text()}' for p in procs)
+                raise AssertionError(f'no {what} within {timeout} s\n{logs}')
+            self.ex.spin_once(timeout_sec=0.01)
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=0.01)
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        self.node.destroy_node()
+
+
+def test_controller_sigkill_driver_watchdog_zeroes_current(tmp_path: Path, ros_env: dict[str, str],
+                                                           ros_context: Any) -> None:
+    wd = 0.005
+    ctrl = Proc(tmp_path / 'controller.log', ros_env, 'controller', '--ros-args',
+                '-p', 'controller_type:=pd')
+    lis = Listener(ros_context)
+    drv = None
+    try:
+        lis.spin_until(lambda: lis.node.count_publishers(topics.CURRENT_CMD) > 0, 30,
+                       'controller', (ctrl,))
+        drv = Proc(tmp_path / 'driver.log', ros_env, 'sim-driver', '--ros-args',
+                   '-p', 'mode:=realtime', '-p', 'duration:=2.0', '-p', f'watchdog_timeout:={wd}',
+                   '-p', 'wait_for_subscribers:=2', '-p', 'diagnostics_period:=0.1')
+        lis.spin_until(lambda: bool(lis.cmd) and lis.cmd[-1][0] >= 700 * MS, 30,
+                       'commands up to 0.7 s', (ctrl, drv))
+        ctrl.p.kill()                                   # SIGKILL: no goodbye, no zero command
+        t_kill = time.perf_counter()
+        ctrl.p.wait(5)
+        lis.spin_until(lambda: drv.p.poll() is not None, 30, 'driver to finish')
+        lis.spin(0.3)
+        drv_rc = drv.stop()
+    finally:
+        ctrl.stop()
+        if drv is not None:
+            drv.stop()
+        lis.close()
+    assert drv_rc == 0, drv.text()
+    last_stamp, last_u, last_rx = max(lis.cmd)
+    assert max(abs(x) for x in last_u) > 0.1                 # it was actually driving the arm
+    js = sorted({s: (e, rx) for s, e, rx in lis.js}.items())
+    # the driver kept publishing to the end of its run (realtime may skip a stalled sample)
+    assert 'stopped at sample 2000' in drv.text() and js[-1][0] >= 1950 * MS, js[-1][0]
+    after = [(s, e, rx) for s, (e, rx) in js if s > last_stamp]
+    # Sample k carries the current applied over [t_k-1, t_k]. The last command (stamp t_L) is
+    # held while younger than the watchdog timeout, so samples up to t_L + wd still show it
+    # (non-zero torque); from t_L + wd + T on the current is exactly zero, to the end.
+    zero = [s for s, e, _ in after if all(x == 0.0 for x in e)]
+    assert zero, 'the current was never zeroed'
+    t_zero = zero[0]
+    assert t_zero <= last_stamp + int(round((wd + 1e-3) * 1e9)), (last_stamp, t_zero)
+    assert all(all(x == 0.0 for x in e) for s, e, _ in after if s >= t_zero)
+    assert all(any(x != 0.0 for x in e) for s, e, _ in after if s < t_zero)
+    rx_zero = next(rx for s, e, rx in after if s == t_zero)
+    figure('watchdog_latency_sim_ms', round((t_zero - last_stamp) * 1e-6, 3))
+    figure('watchdog_latency_wall_ms_from_last_command', round((rx_zero - last_rx) * 1e3, 2))
+    figure('watchdog_latency_wall_ms_from_sigkill', round((rx_zero - t_kill) * 1e3, 2))
+    figure('driver_samples_after_kill', len(after))
+    assert len(after) >= 1000
+    d = lis.diag['tsmc_arm_sim'][-1][2]                     # the driver's hardware_id
+    # >= 1: in realtime a platform stall longer than the watchdog timeout (~22 ms stalls here)
+    # also trips it while the controller is alive; it recovers on the next valid command.
+    assert d['watchdog'] == 'tripped' and int(d['watchdog_trips']) >= 1, d
+    figure('watchdog_trips_in_run', d['watchdog_trips'])
+    figure('deadline_misses_in_run', d['deadline_misses'])
+    assert 'watchdog_trips' in drv.text()
+
+
+def test_driver_sigkill_controller_goes_stale_and_recovers(tmp_path: Path,
+                                                          ros_env: dict[str, str],
+                                                          ros_context: Any) -> None:
+    ctrl = Proc(tmp_path / 'controller.log', ros_env, 'controller', '--ros-args',
+                '-p', 'diagnostics_period:=0.1', '-p', 'state_timeout:=0.25')
+    lis = Listener(ros_context, js=False)
+    drv1 = drv2 = None
+    try:
+        lis.spin_until(lambda: lis.node.count_publishers(topics.CURRENT_CMD) > 0
+                       and topics.CONTROLLER_NODE in lis.diag, 30, 'controller', (ctrl,))
+        drv1 = Proc(tmp_path / 'driver1.log', ros_env, 'sim-driver', '--ros-args',
+                    '-p', 'duration:=60.0')
+        lis.spin_until(lambda: len(lis.cmd) >= 400, 60, '400 commands', (ctrl, drv1))
+        drv1.p.kill()
+        t_kill = time.perf_counter()
+        drv1.p.wait(5)
+        n_at_kill = len(lis.cmd)
+        lis.spin_until(lambda: any(int(v['stale_events']) >= 1 and 'waiting' in msg
+                                   for t, msg, v in lis.diag[topics.CONTROLLER_NODE]
+                                   if t > t_kill), 5, 'stale diagnostics', (ctrl,))
+        t_stale_diag = next(t for t, msg, v in lis.diag[topics.CONTROLLER_NODE]
+                            if t > t_kill and int(v['stale_events']) >= 1)
+        lis.spin(0.5)
+        # in flight at the kill: at most the answer to the last sample(s); then silence
+        silent = [c for c in lis.cmd[n_at_kill:] if c[2] > t_kill + 0.05]
+        assert silent == []
+        run1 = {s: u for s, u, _ in lis.cmd[:n_at_kill]}
+        n0 = len(lis.cmd)
+        drv2 = Proc(tmp_path / 'driver2.log', ros_env, 'sim-driver', '--ros-args',
+                    '-p', 'duration:=0.3')
+        lis.spin_until(lambda: drv2.p.poll() is not None, 60, 'second driver to finish', (ctrl,))
+        lis.spin(0.3)
+        rc2 = drv2.stop()
+        diag = lis.diag[topics.CONTROLLER_NODE][-1][2]
+    finally:
+        ctrl.stop()
+        for d in (drv1, drv2):
+            if d is not None:
+                d.stop()
+        lis.close()
+    out2 = drv2.text()
+    assert rc2 == 0 and 'stopped at sample 300' in out2, out2
+    assert "'lockstep_timeouts': 0" in out2, out2
+    run2 = {s: u for s, u, _ in lis.cmd[n0:]}
+    assert sorted(run2) == [k * MS for k in range(301)]      # samples 0..300
+    # a new run: weights, filter and reference restarted, so the same commands as run 1
+    common = sorted(set(run1) & set(run2))
+    assert len(common) >= 299
+    assert all(run1[s] == run2[s] for s in common)
+    assert diag['new_runs'] == '1' and int(diag['stale_events']) >= 1, diag
+    m = re.search(r'no fresh /joint_states sample for ([0-9.]+) s', ctrl.text())
+    assert m, ctrl.text()
+    figure('controller_stale_detected_after_s', float(m.group(1)))
+    figure('controller_stale_diagnostics_after_kill_s', round(t_stale_diag - t_kill, 3))
+    assert 0.25 <= float(m.group(1)) <= 0.25 + 0.2
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_recorder_signal_mid_run_loses_nothing(tmp_path: Path, ros_env: dict[str, str],
+                                               ros_context: Any, sig: int) -> None:
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    out = tmp_path / 'bag'
+    rec = Proc(tmp_path / 'recorder.log', ros_env, 'recorder', '--output', str(out))
+    node = rclpy.create_node('fault_publisher', context=ros_context)
+    ex = EventsExecutor(context=ros_context)
+    ex.add_node(node)
+    qos = QoSProfile(depth=topics.DEPTH_1KHZ, reliability=ReliabilityPolicy.RELIABLE)
+    pubs = {t: node.create_publisher(ty, t, qos) for t, ty in (
+        (topics.JOINT_STATES, JointState), (topics.CURRENT_CMD, JointState),
+        (topics.CLOCK, Clock))}
+    sent = {t: 0 for t in pubs}
+    before: dict[str, int] = {}
+    try:
+        end = time.monotonic() + 30
+        while not (all(p.get_subscription_count() > 0 for p in pubs.values())
+                   and 'ready' in rec.text()):
+            assert time.monotonic() < end and rec.p.poll() is None, rec.text()
+            ex.spin_once(timeout_sec=0.02)
+        time.sleep(0.3)                   # reader-writer matching after the graph shows them
+        js, cmd, clk = JointState(), JointState(), Clock()
+        js.name = cmd.name = list(topics.JOINT_NAMES)
+        t0 = time.perf_counter()
+        k = 0
+        while rec.p.poll() is None and k < 3000:
+            # 1 kHz on absolute deadlines; the signal goes out at k = 800 (0.8 s)
+            while time.perf_counter() < t0 + k * 1e-3:
+                ex.spin_once(timeout_sec=0.0005)
+            if k == 800:
+                before = dict(sent)
+                rec.p.send_signal(sig)
+            sec, nsec = divmod(k * MS, 1_000_000_000)
+            js.header.stamp.sec = cmd.header.stamp.sec = clk.clock.sec = sec
+            js.header.stamp.nanosec = cmd.header.stamp.nanosec = clk.clock.nanosec = nsec
+            js.position = [k * 1e-3, 0.5, -0.5]
+            cmd.effort = [float(k), 1.0, 2.0]
+            for t, m in ((topics.CLOCK, clk), (topics.JOINT_STATES, js), (topics.CURRENT_CMD, cmd)):
+                pubs[t].publish(m)
+                sent[t] += 1
+            k += 1
+        # the recorder reads our parameters at shutdown: keep spinning until it has exited
+        end = time.monotonic() + 30
+        while rec.p.poll() is None and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.02)
+        rc = rec.stop()
+    finally:
+        rec.stop()
+        ex.shutdown()
+        node.destroy_node()
+    assert rc == 0, rec.text()
+    assert before and all(n == 800 for n in before.values())
+    # independent reader, reading the bag directory (metadata.yaml must agree with the MCAP)
+    from rosbags.highlevel import AnyReader
+    got: dict[str, list[int]] = {t: [] for t in pubs}
+    with AnyReader([out]) as reader:
+        for conn, _, raw in reader.messages(
+                connections=[c for c in reader.connections if c.topic in pubs]):
+            m = reader.deserialize(raw, conn.msgtype)
+            got[conn.topic].append(m.clock.sec * 10**9 + m.clock.nanosec
+                                   if conn.topic == topics.CLOCK else stamp_ns(m))
+    lost = 0
+    for t in pubs:
+        n = len(got[t])
+        assert got[t] == [i * MS for i in range(n)], t            # in order, no holes
+        assert before[t] <= n <= sent[t], (t, before[t], n, sent[t])
+        lost += before[t] - min(n, before[t])
+    import yaml
+    meta = yaml.safe_load((out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert '"total": 0' in meta['custom_data']['drops']
+    name = signal.Signals(sig).name
+    figure(f'recorder_{name}_sent_before_signal', sum(before.values()))
+    figure(f'recorder_{name}_recorded', sum(len(v) for v in got.values()))
+    figure(f'recorder_{name}_lost_of_sent_before_signal', lost)
+
+
+def _bag_contents(bag_dir: Path) -> dict[str, dict[int, bytes]]:
+    """topic -> {header stamp: CDR bytes} for the deterministic topics; a stamp republished
+    (lockstep retry) must carry the same bytes."""
+    from tsmc_ros.bag import header_stamp_ns, iter_raw
+    out: dict[str, dict[int, bytes]] = {}
+    for m in iter_raw(bag_dir):
+        if m.topic == topics.DIAGNOSTICS:       # wall-clock loop statistics: not deterministic
+            continue
+        s = header_stamp_ns(m.data)
+        d = out.setdefault(m.topic, {})
+        assert d.get(s, m.data) == m.data, (m.topic, s)
+        d[s] = bytes(m.data)
+    return out
+
+
+def test_same_seed_lockstep_reruns_give_identical_bags(tmp_path: Path,
+                                                       ros_env: dict[str, str]) -> None:
+    def run(name: str, seed: int) -> dict[str, dict[int, bytes]]:
+        r = subprocess.run(tsmc_cmd('experiment', '--out', str(tmp_path / name), '--backend',
+                                    'ros', '--controllers', 'tsmc', '--duration', '0.4',
+                                    '--scenario', 'encoder_noise', '--seed', str(seed),
+                                    '--no-figures'),
+                           env=ros_env, capture_output=True, text=True, timeout=180)
+        assert r.returncode == 0, r.stdout + r.stderr
+        return _bag_contents(tmp_path / name / 'bags' / 'tsmc')
+
+    a, b, c = run('a', 5), run('b', 5), run('c', 6)
+    expect = {topics.JOINT_STATES, topics.CURRENT_CMD, topics.GROUND_TRUTH, topics.CLOCK,
+              topics.REFERENCE, topics.TRACKING, topics.CONTROL_TERMS, topics.NETWORK}
+    assert expect <= set(a)
+    for t in expect:
+        assert sorted(a[t]) == [k * MS for k in range(len(a[t]))], t
+        assert len(a[t]) >= 400, (t, len(a[t]))
+    assert a == b                                    # bit-identical, every topic, every stamp
+    # the seed matters (encoder noise): another seed gives other measurements
+    assert a[topics.JOINT_STATES] != c[topics.JOINT_STATES]
+    assert a[topics.REFERENCE] == c[topics.REFERENCE]
+    figure('rerun_identical_messages', sum(len(v) for v in a.values()))
