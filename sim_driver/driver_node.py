@@ -34,12 +34,10 @@ import rclpy
 import rclpy.parameter
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
@@ -48,6 +46,7 @@ from sim_driver.plant import DRIVER_KEYS, ArmPlant, PlantParams
 from tsmc_ros import topics
 from tsmc_ros.config import config_path, load_params
 from tsmc_ros.errors import ParameterError, PlantDivergedError, TsmcError
+from tsmc_ros.node_cli import parse_node_args
 
 MODES = ('lockstep', 'realtime')
 SPIN_OVERHEAD_S = 100e-6   # spin_once(timeout) overshoots by ~0.1 ms here: aim that much early
@@ -539,10 +538,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog=prog, description='PyBullet arm with DC-motor drives; parameters via --ros-args '
         '(-p name:=value, --params-file config/sim_driver.yaml).')
-    try:
-        parser.parse_args(remove_ros_args([prog, *argv])[1:])
-    except RCLInvalidROSArgsError as exc:     # e.g. -p name:=<not YAML>: say so, no traceback
-        print(f'{prog}: error: invalid --ros-args: {exc}', file=sys.stderr)
+    if parse_node_args(parser, prog, argv) is None:
         return 2
     rclpy.init(args=[prog, *argv], signal_handler_options=SignalHandlerOptions.NO)
     node: SimDriver | None = None

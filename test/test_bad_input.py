@@ -10,7 +10,6 @@ traceback.
 from __future__ import annotations
 
 import math
-import os
 import signal
 import subprocess
 import time

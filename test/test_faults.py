@@ -12,7 +12,6 @@ Measured figures are printed (``pytest -s``) as ``FIGURE name = value`` for docs
 """
 from __future__ import annotations
 
-import os
 import re
 import signal
 import subprocess
@@ -21,7 +20,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, IO
 
-import numpy as np
 import pytest
 
 from conftest import tsmc_cmd

@@ -433,6 +433,42 @@ def _align(off: int, n: int) -> int:
     return off + (-(off - 4)) % n
 
 
+def _layout(buf: bytes) -> tuple[str, list[str], list[tuple[int, int]]]:
+    """Byte order, names and (offset, count) of position, velocity, effort of one CDR
+    JointState; BagError if malformed."""
+    try:
+        if len(buf) < 4 or buf[0] != 0 or buf[1] not in (0, 1):
+            raise BagError('not a plain CDR buffer')
+        e = '<' if buf[1] == 1 else '>'
+        off = 12
+        (ln,) = struct.unpack_from(e + 'I', buf, off)
+        off += 4 + ln
+        off = _align(off, 4)
+        (cnt,) = struct.unpack_from(e + 'I', buf, off)
+        off += 4
+        names = []
+        for _ in range(cnt):
+            off = _align(off, 4)
+            (ln,) = struct.unpack_from(e + 'I', buf, off)
+            off += 4
+            names.append(buf[off:off + ln - 1].decode())
+            off += ln
+        fields = []
+        for _ in range(3):
+            off = _align(off, 4)
+            (cnt,) = struct.unpack_from(e + 'I', buf, off)
+            off += 4
+            if cnt:
+                off = _align(off, 8)
+            if off + 8 * cnt > len(buf):
+                raise BagError('array runs past the end of the buffer')
+            fields.append((off, cnt))
+            off += 8 * cnt
+    except (struct.error, UnicodeDecodeError, ValueError) as exc:
+        raise BagError(f'malformed JointState CDR: {exc}') from exc
+    return e, names, fields
+
+
 def decode_joint_state(data: bytes | memoryview) -> tuple[int, str, list[str], np.ndarray,
                                                           np.ndarray, np.ndarray]:
     """Decode a CDR ``sensor_msgs/msg/JointState``.
@@ -658,16 +694,57 @@ def iter_raw(path: Path, topics: Iterable[str] | None = None,
 
 
 def read_joint_states(path: Path, topics: Sequence[str],
-                      progress: Callable[[int], None] | None = None
+                      progress: Callable[[int], None] | None = None, fast: bool = True
                       ) -> dict[str, JointStateSeries]:
     """Decode the JointState ``topics`` of a bag into :class:`JointStateSeries` (topics absent
     from the bag are absent from the result). Samples are ordered by header stamp; a sample whose
-    stamp equals an earlier one of the same topic is dropped (lockstep re-publish)."""
+    stamp equals an earlier one of the same topic is dropped (lockstep re-publish).
+
+    ``fast`` (default): chunks are decompressed and scanned directly and every topic whose
+    messages all share one CDR layout (same names, same array lengths: what the nodes publish)
+    is decoded column-wise with numpy, about 10x faster than record-by-record; other topics,
+    and bags without chunk indexes, take the record-by-record path. Both give identical arrays.
+    """
     info = read_info(path)
     wanted = [t for t in topics if t in info.topics]
     for t in wanted:
         if info.topics[t] != JOINT_STATE:
             raise BagError(f'{path}: topic {t} has type {info.topics[t]}, expected {JOINT_STATE}')
+    cols: dict[str, _Columns] = {}
+    if fast and wanted:
+        cols = _fast_columns(path, wanted, progress)
+    slow = [t for t in wanted if t not in cols]
+    if slow:
+        cols.update(_generic_columns(path, slow, progress))
+    out: dict[str, JointStateSeries] = {}
+    for t in wanted:
+        c = cols[t]
+        s = c.stamp_ns
+        order = np.argsort(s, kind='stable')
+        s = s[order]
+        keep = np.ones(len(s), dtype=bool)
+        keep[1:] = s[1:] != s[:-1]
+        idx = order[keep]
+        out[t] = JointStateSeries(t, c.names, s[keep], *(a[idx] if a.shape[0] else a
+                                                         for a in c.arrays),
+                                  c.log_time_ns[idx], int((~keep).sum()))
+    return out
+
+
+@dataclass
+class _Columns:
+    """One topic's messages in bag order: stamps, log times, names, (position, velocity,
+    effort) each (N, k) float64 (or (0, 0) for a topic without messages)."""
+
+    names: tuple[str, ...]
+    stamp_ns: np.ndarray
+    log_time_ns: np.ndarray
+    arrays: tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def _generic_columns(path: Path, wanted: Sequence[str],
+                     progress: Callable[[int], None] | None) -> dict[str, _Columns]:
+    """Record-by-record: every message through the mcap reader and decode_joint_state."""
     acc: dict[str, dict[str, list[Any]]] = {
         t: {'s': [], 'l': [], 'p': [], 'v': [], 'e': [], 'names': []} for t in wanted}
     for m in iter_raw(path, wanted, progress):
@@ -682,25 +759,195 @@ def read_joint_states(path: Path, topics: Sequence[str],
         a['p'].append(p)
         a['v'].append(v)
         a['e'].append(e)
-    out: dict[str, JointStateSeries] = {}
+    out: dict[str, _Columns] = {}
     for t, a in acc.items():
-        s = np.asarray(a['s'], dtype=np.int64)
-        order = np.argsort(s, kind='stable')
-        s = s[order]
-        keep = np.ones(len(s), dtype=bool)
-        keep[1:] = s[1:] != s[:-1]
-        idx = order[keep]
-
-        def stack(rows: list[np.ndarray], idx: np.ndarray = idx, t: str = t) -> np.ndarray:
+        def stack(rows: list[np.ndarray], t: str = t) -> np.ndarray:
             if not rows:
                 return np.zeros((0, 0))
             widths = {r.shape[0] for r in rows}
             if len(widths) != 1:
                 # field empty in some messages only: keep it only if all agree
                 raise BagError(f'{path}: {t} has arrays of varying length {sorted(widths)}')
-            return np.vstack(rows)[idx] if widths != {0} else np.zeros((len(idx), 0))
+            return np.vstack(rows) if widths != {0} else np.zeros((len(rows), 0))
 
-        out[t] = JointStateSeries(t, tuple(a['names']), s[keep], stack(a['p']), stack(a['v']),
-                                  stack(a['e']), np.asarray(a['l'], dtype=np.int64)[idx],
-                                  int((~keep).sum()))
+        out[t] = _Columns(tuple(a['names']), np.asarray(a['s'], dtype=np.int64),
+                          np.asarray(a['l'], dtype=np.int64),
+                          (stack(a['p']), stack(a['v']), stack(a['e'])))
     return out
+
+
+_MSG_HEAD = struct.Struct('<BQH')      # opcode, record length, channel id
+_OP_MESSAGE, _OP_CHUNK = 0x05, 0x06
+
+
+def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    if compression == '':
+        return data
+    if compression == 'zstd':
+        import zstandard
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    if compression == 'lz4':
+        import lz4.frame
+        return lz4.frame.decompress(data)
+    raise BagError(f'unknown chunk compression {compression!r}')
+
+
+def _fast_columns(path: Path, wanted: Sequence[str],
+                  progress: Callable[[int], None] | None) -> dict[str, _Columns]:
+    """Column-wise decoding of the ``wanted`` topics that allow it (see read_joint_states);
+    topics left out of the result go the generic way."""
+    per_file: list[dict[str, _Columns] | None] = []
+    n_done = 0
+    for f in bag_files(Path(path)):
+        _check_file(f)
+        try:
+            got = _fast_file(f, wanted)
+        except BagError:
+            raise
+        except Exception as exc:
+            raise BagError(f'{f} is corrupt or truncated: {type(exc).__name__}: {exc}') from exc
+        per_file.append(got)
+        if got is None:
+            return {}
+        if progress is not None:
+            n_new = n_done + sum(len(c.stamp_ns) for c in got.values())
+            for m in range(n_done // 10000 + 1, n_new // 10000 + 1):
+                progress(m * 10000)
+            n_done = n_new
+    out: dict[str, _Columns] = {}
+    for t in wanted:
+        parts = [p[t] for p in per_file if p is not None and t in p]
+        if len(parts) != len(per_file):
+            continue
+        nonempty = [c for c in parts if len(c.stamp_ns)]
+        if not nonempty:
+            out[t] = parts[0]
+            continue
+        if len({c.names for c in nonempty}) != 1 or \
+                len({tuple(a.shape[1] for a in c.arrays) for c in nonempty}) != 1:
+            continue     # layout changes between files: the generic path decides
+        out[t] = _Columns(nonempty[0].names,
+                          np.concatenate([c.stamp_ns for c in nonempty]),
+                          np.concatenate([c.log_time_ns for c in nonempty]),
+                          tuple(np.concatenate([c.arrays[i] for c in nonempty])  # type: ignore
+                                for i in range(3)))
+    return out
+
+
+def _fast_file(f: Path, wanted: Sequence[str]) -> dict[str, _Columns] | None:
+    """Columns of one MCAP file, or None when it cannot be read chunk-wise (no summary, no
+    chunk indexes, or messages outside chunks)."""
+    with open(f, 'rb') as fh:
+        r = _reader(fh)
+        s = r.get_summary()
+        raw = f.read_bytes()
+    if s is None or not s.chunk_indexes or s.statistics is None:
+        return None
+    chan = {cid: ch.topic for cid, ch in s.channels.items() if ch.topic in wanted}
+    # Decompress every chunk into one buffer; message offsets are then global.
+    parts: list[bytes] = []
+    base = 0
+    offsets: dict[int, list[int]] = {cid: [] for cid in chan}
+    total = 0
+    unpack = _MSG_HEAD.unpack_from
+    for ci in sorted(s.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        o = ci.chunk_start_offset
+        if raw[o] != _OP_CHUNK:
+            return None
+        o += 9 + 8 + 8                          # opcode, length, start and end time
+        (usize,) = struct.unpack_from('<Q', raw, o)
+        o += 8 + 4                              # uncompressed size, crc
+        (clen,) = struct.unpack_from('<I', raw, o)
+        comp = raw[o + 4:o + 4 + clen].decode()
+        o += 4 + clen
+        (rlen,) = struct.unpack_from('<Q', raw, o)
+        o += 8
+        data = _decompress(comp, raw[o:o + rlen], usize)
+        if len(data) != usize:
+            raise BagError(f'{f}: chunk at {ci.chunk_start_offset} decompresses to '
+                           f'{len(data)} bytes, expected {usize}')
+        off, end = 0, len(data)
+        while off < end:
+            op, ln, cid = unpack(data, off)
+            if op == _OP_MESSAGE:
+                total += 1
+                lst = offsets.get(cid)
+                if lst is not None:
+                    lst.append(base + off)
+            off += 9 + ln
+        parts.append(data)
+        base += end
+    if total != s.statistics.message_count:
+        return None                             # messages outside chunks: generic path
+    buf = np.frombuffer(b''.join(parts), dtype=np.uint8)
+    out: dict[str, _Columns] = {}
+    for cid, topic in chan.items():
+        starts = np.asarray(offsets[cid], dtype=np.int64)
+        if topic in out:
+            return None                         # two channels for one topic: generic path
+        if not len(starts):
+            out[topic] = _Columns((), np.zeros(0, np.int64), np.zeros(0, np.int64),
+                                  (np.zeros((0, 0)),) * 3)   # type: ignore[arg-type]
+            continue
+        cols = _decode_columns(buf, starts)
+        if cols is None:
+            return _drop(out, chan, topic, buf, offsets)
+        out[topic] = cols
+    return out
+
+
+def _drop(out: dict[str, _Columns], chan: dict[int, str], failed: str, buf: np.ndarray,
+          offsets: dict[int, list[int]]) -> dict[str, _Columns]:
+    """Finish the per-file result leaving out ``failed`` (and any other irregular topic)."""
+    for cid, topic in chan.items():
+        if topic in out or topic == failed:
+            continue
+        starts = np.asarray(offsets[cid], dtype=np.int64)
+        if not len(starts):
+            out[topic] = _Columns((), np.zeros(0, np.int64), np.zeros(0, np.int64),
+                                  (np.zeros((0, 0)),) * 3)   # type: ignore[arg-type]
+            continue
+        cols = _decode_columns(buf, starts)
+        if cols is not None:
+            out[topic] = cols
+    return out
+
+
+def _gather(buf: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
+    """(N, width) uint8: ``width`` bytes from each start offset (a join of slices: several
+    times faster than fancy indexing with an (N, width) index array)."""
+    mv = memoryview(buf)
+    rows = b''.join([mv[s:s + width] for s in starts.tolist()])
+    return np.frombuffer(rows, dtype=np.uint8).reshape(len(starts), width)
+
+
+def _decode_columns(buf: np.ndarray, rec: np.ndarray) -> _Columns | None:
+    """Decode the JointState message records starting at ``rec`` column-wise, or None if they
+    do not all share the first message's layout. Records are ordered by log time (stable in
+    file order), as the mcap reader yields them."""
+    head = _gather(buf, rec, 31)
+    lens = head[:, 1:9].copy().view('<u8')[:, 0]
+    if (lens != lens[0]).any():
+        return None
+    log = head[:, 15:23].copy().view('<u8')[:, 0].astype(np.int64)
+    order = np.argsort(log, kind='stable')
+    rec, log = rec[order], log[order]
+    width = int(lens[0]) - 22                   # channel id, sequence, two times
+    start = rec + 31
+    first = bytes(buf[start[0]:start[0] + width])
+    try:
+        e, names, fields = _layout(first)
+    except BagError:
+        return None
+    m = _gather(buf, start, width)
+    fixed = np.ones(width, dtype=bool)
+    fixed[4:12] = False                         # header stamp
+    for off, cnt in fields:
+        fixed[off:off + 8 * cnt] = False        # array values
+    if not (m[:, fixed] == m[0, fixed]).all():
+        return None                             # names or lengths differ somewhere
+    sec = m[:, 4:8].copy().view(e + 'i4')[:, 0].astype(np.int64)
+    nsec = m[:, 8:12].copy().view(e + 'u4')[:, 0].astype(np.int64)
+    arrays = tuple(m[:, off:off + 8 * cnt].copy().view(e + 'f8').astype(np.float64)
+                   for off, cnt in fields)
+    return _Columns(tuple(names), sec * 10**9 + nsec, log, arrays)  # type: ignore[arg-type]

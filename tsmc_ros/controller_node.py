@@ -22,7 +22,6 @@ sample-stamp axis (sim time), so ``header.stamp`` 0 means "from the last sample 
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -34,7 +33,6 @@ import rclpy.experimental
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration as RclpyDuration
 from rclpy.signals import SignalHandlerOptions
@@ -42,7 +40,6 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
@@ -53,6 +50,7 @@ from tsmc_ros.core.controllers import (CONTROLLER_TYPES, ControlLoop, Reference,
 from tsmc_ros.core.trajectory import (REFERENCE_MODES, ReferenceManager, TrajectoryPoint,
                                       validate_trajectory)
 from tsmc_ros.errors import ParameterError, TrajectoryError
+from tsmc_ros.node_cli import StopFlag, parse_node_args
 
 VELOCITY_SOURCES: tuple[str, ...] = ('filter', 'message')
 # Keys that belong to the control law: an override under these prefixes that the law does not
@@ -504,20 +502,12 @@ def main(argv: list[str] | None = None) -> int:
         prog=prog, description='TSMC / LSMC / PD controller node (tsmc_controller). Parameters '
         'via --ros-args -p name:=value or --params-file config/controller.yaml and '
         'config/<controller_type>.yaml.')
-    try:
-        parser.parse_args(remove_ros_args([prog, *argv])[1:])
-    except RCLInvalidROSArgsError as exc:     # e.g. -p name:=<not YAML>: say so, no traceback
-        print(f'{prog}: error: invalid --ros-args: {exc}', file=sys.stderr)
+    if parse_node_args(parser, prog, argv) is None:
         return 2
     # Own SIGINT/SIGTERM handling (not rclpy's, which shuts the context down at once): the
     # publishers must outlive the signal long enough to deliver what is queued (flush_on_exit).
     rclpy.init(args=[prog, *argv], signal_handler_options=SignalHandlerOptions.NO)
-    stop = {'sig': 0}
-
-    def on_signal(signum: int, _frame: Any) -> None:
-        stop['sig'] = signum
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop = StopFlag()
     node: ControllerNode | None = None
     try:
         try:
@@ -537,7 +527,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             # spin_once in a loop, not spin(): EventsExecutor.spin() in rclpy 7.1.6 does not
             # return when SIGINT/SIGTERM shut the context down; spin_once raises then.
-            while rclpy.ok() and not stop['sig']:
+            while rclpy.ok() and not stop:
                 executor.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass

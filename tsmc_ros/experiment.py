@@ -36,7 +36,7 @@ import numpy as np
 from tsmc_ros import __version__, topics
 from tsmc_ros.config import config_path, load_params
 from tsmc_ros.core.controllers import CONTROLLER_TYPES
-from tsmc_ros.errors import NodeStartError, ParameterError, TsmcError
+from tsmc_ros.errors import NodeStartError, TsmcError
 
 DEFAULT_DURATION = 8 * np.pi          # s: two periods of the slowest reference sinusoid (0.5 rad/s)
 RECORDER_READY = 'tsmc_recorder: ready'  # printed by tsmc_ros.recorder once subscribed

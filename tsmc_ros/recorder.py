@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import time
 from datetime import datetime
@@ -38,19 +37,18 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters, ListParameters
-from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
 from rclpy.signals import SignalHandlerOptions
-from rclpy.utilities import remove_ros_args
 
 import tsmc_ros
 from tsmc_ros import topics
 from tsmc_ros.bag import BagWriter, QosProfile, WriterOptions, header_stamp_ns
 from tsmc_ros.errors import TsmcError
+from tsmc_ros.node_cli import StopFlag, parse_node_args
 
 READY_TEXT = 'tsmc_recorder: ready, recording {n} topics to {path}'
 MATCHED_TEXT = 'tsmc_recorder: matched {topic} publishers={n}'
@@ -331,18 +329,11 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     ap = argparse.ArgumentParser(prog='tsmc recorder', description=__doc__.split('\n')[0])
     ap.add_argument('--output', '-o', help='bag directory (overrides the output parameter)')
-    try:
-        args = ap.parse_args(remove_ros_args(['tsmc recorder', *argv])[1:])
-    except RCLInvalidROSArgsError as exc:     # e.g. -p name:=<not YAML>: say so, no traceback
-        print(f'tsmc recorder: error: invalid --ros-args: {exc}', file=sys.stderr)
+    args = parse_node_args(ap, 'tsmc recorder', argv)
+    if args is None:
         return 2
     rclpy.init(args=['tsmc recorder', *argv], signal_handler_options=SignalHandlerOptions.NO)
-    stop = {'sig': 0}
-
-    def on_signal(signum: int, _frame: Any) -> None:
-        stop['sig'] = signum
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop = StopFlag()
     node = None
     rc = 0
     executor = EventsExecutor()
@@ -350,7 +341,7 @@ def main(argv: list[str] | None = None) -> int:
         node = Recorder(args.output)
         executor.add_node(node)
         print(READY_TEXT.format(n=len(node.types), path=node.writer.path), flush=True)
-        while not stop['sig'] and rclpy.ok():
+        while not stop and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
         # drain what the middleware already received, then stop taking new messages
         t_end = time.monotonic() + 0.3

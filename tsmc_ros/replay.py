@@ -14,23 +14,20 @@ tau_i before each new time. Publishers use the recorded reliability/durability w
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
 import rclpy
-from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
 from rclpy.experimental import EventsExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from rclpy.utilities import remove_ros_args
 
 from tsmc_ros import topics
 from tsmc_ros.bag import RawMessage, header_stamp_ns, iter_raw, read_info
 from tsmc_ros.errors import TsmcError
 from tsmc_ros.recorder import msg_class
+from tsmc_ros.node_cli import StopFlag, parse_node_args
 
 # types whose CDR starts with a stamp (Header or builtin_interfaces/Time)
 _STAMPED = {'sensor_msgs/msg/JointState', 'trajectory_msgs/msg/JointTrajectory',
@@ -69,10 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--wait-subscribers', type=int, default=0,
                     help='before starting, wait until every publisher has N subscribers')
     ap.add_argument('--wait-timeout', type=float, default=30.0)
-    try:
-        args = ap.parse_args(remove_ros_args(['tsmc replay', *argv])[1:])
-    except RCLInvalidROSArgsError as exc:     # e.g. -p name:=<not YAML>: say so, no traceback
-        print(f'tsmc replay: error: invalid --ros-args: {exc}', file=sys.stderr)
+    args = parse_node_args(ap, 'tsmc replay', argv)
+    if args is None:
         return 2
     if args.rate < 0:
         print('tsmc replay: error: --rate must be >= 0', file=sys.stderr)
@@ -98,12 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         order = [i for i in order if keys[i] >= k0]
 
     rclpy.init(args=['tsmc replay', *argv], signal_handler_options=SignalHandlerOptions.NO)
-    stop = {'sig': 0}
-
-    def on_signal(signum: int, _f: Any) -> None:
-        stop['sig'] = signum
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop = StopFlag()
     node = rclpy.create_node('tsmc_replay')
     ex = EventsExecutor()
     ex.add_node(node)
@@ -126,19 +116,19 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.wait_subscribers:
             end = time.monotonic() + args.wait_timeout
-            while not stop['sig'] and time.monotonic() < end and not all(
+            while not stop and time.monotonic() < end and not all(
                     p.get_subscription_count() >= args.wait_subscribers for p in pubs.values()):
                 ex.spin_once(timeout_sec=0.02)
         print(f'tsmc_replay: ready, {len(order)} messages on {len(sel)} topics', flush=True)
-        while not stop['sig']:
+        while not stop:
             wall0 = time.monotonic()
             last = None
             for i in order:
-                if stop['sig']:
+                if stop:
                     break
                 if args.rate > 0:
                     dl = wall0 + (keys[i] - k0) * 1e-9 / args.rate
-                    while not stop['sig'] and (now := time.monotonic()) < dl:
+                    while not stop and (now := time.monotonic()) < dl:
                         ex.spin_once(timeout_sec=min(0.1, dl - now))
                 if clock_pub is not None and keys[i] != last:
                     c = clock_pub.msg_type()
@@ -151,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
                 break
         # let reliable readers fetch the last samples before the publishers go away
         end = time.monotonic() + 0.5
-        while not stop['sig'] and time.monotonic() < end:
+        while not stop and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.05)
         print(f'tsmc_replay: done, {sent} messages', flush=True)
     finally:

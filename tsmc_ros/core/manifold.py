@@ -85,6 +85,9 @@ class TerminalManifold:
         # Constants of the quadratic branch, computed once (frozen dataclass: object.__setattr__).
         object.__setattr__(self, 'K1', self.Lambda * (2.0 - self.p) * self.es ** (self.p - 1.0))
         object.__setattr__(self, 'K2', self.Lambda * (self.p - 1.0) * self.es ** (self.p - 2.0))
+        # Per-sample constants, hoisted out of lam_dlam (same floats as computing them inline).
+        object.__setattr__(self, '_Lp', self.Lambda * self.p)
+        object.__setattr__(self, '_K2x2', 2.0 * self.K2)
 
     #: K1 = Lambda (2 - p) es^(p-1), shape (n,).
     K1: Array = field(init=False, repr=False, compare=False)
@@ -104,10 +107,15 @@ class TerminalManifold:
         e = np.asarray(e, dtype=float)
         a = np.abs(e)
         outer = a > self.es
+        if outer.all():
+            # Every joint outside the boundary layer (the usual case): the np.where below would
+            # pick exactly these values; skipping the inner branch saves ~9 numpy calls.
+            ap1 = a ** (self.p - 1.0)
+            return self.Lambda * ap1 * e, self._Lp * ap1
         am = np.maximum(a, self.es)          # keeps a^(p-1) finite in the unused branch
         ap1 = am ** (self.p - 1.0)           # |e|^(p-1)
         lam = np.where(outer, self.Lambda * ap1 * e, (self.K1 + self.K2 * a) * e)
-        dlam = np.where(outer, (self.Lambda * self.p) * ap1, self.K1 + 2.0 * self.K2 * a)
+        dlam = np.where(outer, self._Lp * ap1, self.K1 + self._K2x2 * a)
         return lam, dlam
 
 

@@ -1,0 +1,1130 @@
+"""``tsmc bench``: speed and latency of the loop, measured beside this machine's own limits.
+
+Prints one table and writes it to ``BENCHMARKS.md`` (issue 7). Items, each repeated ``--repeat``
+times (median, min, max), every measured item next to its ceiling in the same repetition:
+
+1. lockstep closed loop over ROS, sim_driver and controller in separate processes: steps/s and
+   real-time factor; ceiling: bare rclpy ping-pong of sensor_msgs/JointState between two
+   processes (same QoS, same EventsExecutor + ``spin_once`` wait as the driver); ratio.
+2. the same with driver and controller composed in one process (``tsmc composed``).
+3. the in-process backend (:mod:`tsmc_ros.inprocess`): steps/s, real-time factor.
+4. realtime mode at 1 kHz with the recorder on: achieved rate, period jitter p50/p99/max,
+   deadline-miss rate; ceiling: a bare absolute-deadline loop (same wait primitive, same
+   deadline rule, no work) run just before it.
+5. recorder (same run as 4, every topic of the package): drops and CPU share of a core.
+6. per-sample compute of the tsmc, lsmc and pd loops (filter + law + weight update) and of the
+   plant step (PyBullet + exact actuator solve), inside a closed in-process loop.
+7. metrics (:func:`tsmc_ros.metrics_cli.compute_and_write`, tables only) on the bag of 4.
+8. peak resident memory of every process (``wait4`` rusage of each child).
+
+Every measurement runs in a child process of this command (``--role ...``, hidden options), with
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and one ``ROS_DOMAIN_ID`` (``--domain-id``). Driver
+runs use the real :class:`sim_driver.driver_node.SimDriver` and the real ``main`` functions; the
+only instrumentation is a wrapper around ``SimDriver._publish_sample`` recording
+(k, perf_counter_ns) per published sample (about 0.3 us per sample).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable, TextIO
+
+import numpy as np
+
+from tsmc_ros import __version__
+
+PERIOD_NS = 1_000_000                 # 1 kHz
+DEADLINE = 0.8                        # fraction of T (driver default)
+SPIN_OVERHEAD_S = 100e-6              # same early wake-up as the driver
+PING = '/tsmc_bench/ping'
+PONG = '/tsmc_bench/pong'
+CONTROLLERS = ('tsmc', 'lsmc', 'pd')
+
+
+# ============================================================================================
+# configuration
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """Durations (s of sim or wall time) and counts of one benchmark run."""
+
+    repeat: int = 3
+    lockstep_duration: float = 10.0      # sim s, items 1-3
+    realtime_duration: float = 60.0      # sim s = wall s, items 4, 5, 7 (issue: 60 s)
+    bare_duration: float = 60.0          # wall s of the bare deadline loop
+    pingpong_count: int = 10000          # round trips
+    compute_samples: int = 3000          # samples timed per controller, item 6
+    quick: bool = False
+
+    @classmethod
+    def quick_config(cls) -> 'BenchConfig':
+        return cls(repeat=1, lockstep_duration=0.5, realtime_duration=2.0, bare_duration=2.0,
+                   pingpong_count=1000, compute_samples=300, quick=True)
+
+
+# ============================================================================================
+# child processes with rusage
+
+
+@dataclass
+class Child:
+    """A child process of the benchmark; reaped with ``wait4`` to get its rusage."""
+
+    name: str
+    popen: subprocess.Popen[bytes]
+    log_path: Path
+    log: TextIO
+    t_start: float
+    returncode: int | None = None
+    maxrss_mb: float = float('nan')
+    cpu_s: float = float('nan')
+    wall_s: float = float('nan')
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            pid, status, ru = os.wait4(self.popen.pid, os.WNOHANG)
+            if pid:
+                self._reaped(status, ru)
+        return self.returncode
+
+    def _reaped(self, status: int, ru: Any) -> None:
+        self.returncode = os.waitstatus_to_exitcode(status)
+        self.popen.returncode = self.returncode   # Popen must not reap it again
+        self.maxrss_mb = ru.ru_maxrss / 1024.0    # Linux: KiB
+        self.cpu_s = ru.ru_utime + ru.ru_stime
+        self.wall_s = time.monotonic() - self.t_start
+        self.log.close()
+
+    def alive(self) -> bool:
+        return self.poll() is None
+
+    def wait(self, timeout: float) -> int:
+        end = time.monotonic() + timeout
+        while self.poll() is None:
+            if time.monotonic() > end:
+                raise TimeoutError(f'{self.name} still running after {timeout:.0f} s')
+            time.sleep(0.02)
+        assert self.returncode is not None
+        return self.returncode
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 20.0) -> int:
+        if self.poll() is None:
+            self.popen.send_signal(sig)
+            try:
+                self.wait(timeout)
+            except TimeoutError:
+                self.popen.kill()
+                self.wait(10.0)
+        assert self.returncode is not None
+        return self.returncode
+
+    def cpu_now(self) -> float:
+        """CPU seconds (user + system) used so far, from /proc (NaN once reaped)."""
+        try:
+            fields = Path(f'/proc/{self.popen.pid}/stat').read_text().rsplit(')', 1)[1].split()
+        except OSError:
+            return float('nan')
+        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+    def text(self) -> str:
+        if not self.log.closed:
+            self.log.flush()
+        try:
+            return self.log_path.read_text(errors='replace')
+        except OSError:
+            return ''
+
+    def tail(self, n: int = 20) -> str:
+        return '\n'.join(self.text().splitlines()[-n:])
+
+
+class BenchError(RuntimeError):
+    """A benchmark child failed; the message carries its log tail."""
+
+
+class Runner:
+    """Starts the children of one benchmark run and remembers them (peak memory table)."""
+
+    def __init__(self, workdir: Path, env: dict[str, str]) -> None:
+        self.workdir, self.env = workdir, env
+        self.children: list[Child] = []
+        self._n = 0
+
+    def start(self, name: str, args: list[str]) -> Child:
+        self._n += 1
+        log = self.workdir / 'logs' / f'{self._n:03d}_{name}.log'
+        log.parent.mkdir(parents=True, exist_ok=True)
+        fh = log.open('w')
+        cmd = [sys.executable, '-m', 'tsmc_ros.cli', *args]
+        fh.write('$ ' + ' '.join(cmd) + '\n')
+        fh.flush()
+        p = subprocess.Popen(cmd, env=self.env, stdout=fh, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL)
+        c = Child(name, p, log, fh, time.monotonic())
+        self.children.append(c)
+        return c
+
+    def role(self, name: str, role: str, result: Path, *extra: str) -> Child:
+        extra_l = list(extra)
+        if extra_l[:1] != ['--']:
+            extra_l.insert(0, '--')
+        return self.start(name, ['bench', '--role', role, '--result', str(result), *extra_l])
+
+    def stop_all(self) -> None:
+        for c in reversed(self.children):
+            if c.returncode is None:
+                c.stop(signal.SIGINT, 10.0)
+
+
+def _check(c: Child, what: str) -> None:
+    if c.returncode not in (0, -signal.SIGINT):
+        raise BenchError(f'{c.name} ({what}) exited with {c.returncode}; log {c.log_path}:\n'
+                         f'{c.tail()}')
+
+
+def _wait_line(c: Child, text: str, timeout: float) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if text in c.text():
+            return
+        if not c.alive():
+            raise BenchError(f'{c.name} exited ({c.returncode}) before "{text}"; log:\n{c.tail()}')
+        time.sleep(0.05)
+    raise BenchError(f'{c.name}: no "{text}" after {timeout:.0f} s; log:\n{c.tail()}')
+
+
+def _load(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise BenchError(f'no result in {path}: {exc}') from exc
+
+
+# ============================================================================================
+# roles (run inside the child processes)
+
+
+def _ros_qos() -> Any:
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from tsmc_ros import topics
+    return QoSProfile(depth=topics.DEPTH_1KHZ, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _joint_state() -> Any:
+    from sensor_msgs.msg import JointState
+
+    from tsmc_ros import topics
+    m = JointState()
+    m.name = list(topics.JOINT_NAMES)
+    m.position = [0.1, -0.2, 0.3]
+    m.effort = [1.0, 2.0, 3.0]
+    return m
+
+
+def role_pong(result: Path, argv: list[str]) -> int:
+    """Answer every ping (JointState) with a pong (JointState) carrying its stamp."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
+    from sensor_msgs.msg import JointState
+
+    rclpy.init(args=['tsmc bench pong'], signal_handler_options=SignalHandlerOptions.NO)
+    stop = [False]
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, lambda *_: stop.__setitem__(0, True))
+    node = rclpy.create_node('tsmc_bench_pong')
+    qos = _ros_qos()
+    pub = node.create_publisher(JointState, PONG, qos)
+    reply = _joint_state()
+    answered = [0]
+
+    def on_ping(msg: JointState) -> None:
+        reply.header.stamp = msg.header.stamp
+        reply.effort = list(msg.position)
+        pub.publish(reply)
+        answered[0] += 1
+
+    node.create_subscription(JointState, PING, on_ping, qos)
+    ex = EventsExecutor(context=node.context)
+    ex.add_node(node)
+    print('tsmc_bench pong: ready', flush=True)
+    while not stop[0]:
+        ex.spin_once(timeout_sec=0.05)
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.shutdown()
+    result.write_text(json.dumps({'answered': answered[0]}))
+    return 0
+
+
+def role_ping(result: Path, argv: list[str]) -> int:
+    """``count`` round trips JointState -> JointState, each waited for as the driver waits."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
+    from sensor_msgs.msg import JointState
+
+    count = int(argv[0])
+    rclpy.init(args=['tsmc bench ping'], signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node('tsmc_bench_ping')
+    qos = _ros_qos()
+    pub = node.create_publisher(JointState, PING, qos)
+    got = [-1]
+
+    def on_pong(msg: JointState) -> None:
+        got[0] = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+    node.create_subscription(JointState, PONG, on_pong, qos)
+    ex = EventsExecutor(context=node.context)
+    ex.add_node(node)
+    end = time.monotonic() + 30.0
+    while (node.count_subscribers(PING) < 1 or node.count_publishers(PONG) < 1) and \
+            time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+    msg = _joint_state()
+    warmup = max(count // 20, 50)
+    rtt = np.zeros(count, dtype=np.int64)
+    timeouts = 0
+    t_first = 0
+    for i in range(-warmup, count):
+        stamp = (i + warmup) * PERIOD_NS
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+        t0 = time.perf_counter_ns()
+        if i == 0:
+            t_first = t0
+        pub.publish(msg)
+        deadline = t0 + 1_000_000_000
+        while got[0] != stamp:
+            rem = (deadline - time.perf_counter_ns()) * 1e-9
+            if rem <= 0:
+                timeouts += 1
+                break
+            ex.spin_once(timeout_sec=rem)
+        if i >= 0:
+            rtt[i] = time.perf_counter_ns() - t0
+    wall = (time.perf_counter_ns() - t_first) * 1e-9
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.shutdown()
+    result.write_text(json.dumps({
+        'count': count, 'wall': wall, 'rate': count / wall, 'timeouts': timeouts,
+        'rtt_p50_us': float(np.median(rtt)) * 1e-3,
+        'rtt_p99_us': float(np.percentile(rtt, 99)) * 1e-3}))
+    return 0
+
+
+def role_driver(result: Path, argv: list[str], composed: bool = False) -> int:
+    """The real sim_driver (or composed) main with per-sample publish times recorded."""
+    from array import array
+
+    from sim_driver import driver_node
+
+    ks, ts = array('q'), array('q')
+    final: dict[str, Any] = {}
+    orig_pub = driver_node.SimDriver._publish_sample
+    orig_run = driver_node.SimDriver.run
+    clock = time.perf_counter_ns
+
+    def publish_sample(self: Any) -> None:
+        ks.append(self.plant.k)
+        ts.append(clock())
+        orig_pub(self)
+
+    def run(self: Any, ex: Any) -> int:
+        rc = orig_run(self, ex)
+        final.update(self.counts)
+        final['clamps'] = self.plant.saturation_count
+        return rc
+
+    driver_node.SimDriver._publish_sample = publish_sample  # type: ignore[method-assign]
+    driver_node.SimDriver.run = run                         # type: ignore[method-assign]
+    if composed:
+        from tsmc_ros import composed as comp
+        rc = comp.main(argv)
+    else:
+        rc = driver_node.main(argv)
+    result.write_text(json.dumps({'rc': rc, 'counts': final, 'k': ks.tolist(),
+                                  't': ts.tolist()}))
+    return rc
+
+
+def role_bare(result: Path, argv: list[str]) -> int:
+    """Bare absolute-deadline loop: the driver's realtime wait (EventsExecutor.spin_once up to
+    the deadline t0 + k T, aiming SPIN_OVERHEAD_S early) with no work; a wake later than
+    t0 + (k + DEADLINE) T is a miss and the sample is skipped, as in the driver."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    duration = float(argv[0])
+    rclpy.init(args=['tsmc bench bare'], signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node('tsmc_bench_bare')
+    ex = EventsExecutor(context=node.context)
+    ex.add_node(node)
+    P, dl = PERIOD_NS, int(DEADLINE * PERIOD_NS)
+    last_k = int(round(duration * 1e9 / P))
+    ks = np.zeros(last_k + 1, dtype=np.int64)
+    ts = np.zeros(last_k + 1, dtype=np.int64)
+    n = misses = 0
+    now_ns = time.perf_counter_ns
+    t0 = now_ns() + 10 * P
+    for k in range(last_k + 1):
+        target = t0 + k * P
+        while True:
+            rem = (target - now_ns()) * 1e-9
+            if rem <= 0.0:
+                break
+            ex.spin_once(timeout_sec=max(rem - SPIN_OVERHEAD_S, 1e-6))
+        t = now_ns()
+        if t - target > dl:
+            misses += 1
+            continue
+        ks[n], ts[n] = k, t
+        n += 1
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.shutdown()
+    result.write_text(json.dumps({'samples': last_k + 1, 'misses': misses,
+                                  'k': ks[:n].tolist(), 't': ts[:n].tolist()}))
+    return 0
+
+
+def role_inprocess(result: Path, argv: list[str]) -> int:
+    """``tsmc_ros.inprocess.run`` for ``duration`` sim s (wall time inside the loop)."""
+    from tsmc_ros import inprocess
+
+    controller, duration = argv[0], float(argv[1])
+    data = inprocess.run(controller, duration)
+    steps = len(data.stamp_ns)
+    result.write_text(json.dumps({'steps': steps, 'wall': data.wall_time,
+                                  'rate': steps / data.wall_time}))
+    return 0
+
+
+def role_compute(result: Path, argv: list[str]) -> int:
+    """Per-sample cost of each ControlLoop.step and of ArmPlant.step in a closed loop."""
+    from sim_driver.plant import ArmPlant, PlantParams
+    from tsmc_ros.core.controllers import Reference, make_control_loop
+    from tsmc_ros.core.trajectory import ReferenceManager
+
+    samples = int(argv[0])
+    out: dict[str, Any] = {}
+    clock = time.perf_counter_ns
+    pp = PlantParams.default()
+    plant_ns: list[int] = []
+    for ctype in CONTROLLERS:
+        loop = make_control_loop(ctype, {}, joint_count=pp.n, period=pp.period)
+        manager = ReferenceManager(pp.n, 'paper')
+        law = np.zeros(samples, dtype=np.int64)
+        ref_ns = np.zeros(samples, dtype=np.int64)
+        with ArmPlant(pp, seed=0) as plant:
+            plant.reset()
+            for k in range(samples + 100):     # 100 warm-up samples, not timed
+                s_ns = k * pp.period_ns
+                y = plant.measure()
+                a = clock()
+                sp = manager.sample(s_ns, y)
+                ref = Reference(sp.q_d, sp.q_d_dot, sp.q_d_ddot)
+                b = clock()
+                u = loop.step(s_ns, y, ref).u
+                c = clock()
+                plant.step(u)
+                d = clock()
+                if k >= 100:
+                    law[k - 100], ref_ns[k - 100] = c - b, b - a
+                    plant_ns.append(d - c)
+        out[ctype] = {'median_us': float(np.median(law)) * 1e-3,
+                      'p99_us': float(np.percentile(law, 99)) * 1e-3,
+                      'ref_median_us': float(np.median(ref_ns)) * 1e-3}
+    pl = np.asarray(plant_ns)
+    out['plant'] = {'median_us': float(np.median(pl)) * 1e-3,
+                    'p99_us': float(np.percentile(pl, 99)) * 1e-3}
+    result.write_text(json.dumps(out))
+    return 0
+
+
+def role_metrics(result: Path, argv: list[str]) -> int:
+    """Table I indices of one bag (``compute_and_write``, tables only), timed."""
+    from tsmc_ros.bag import read_info
+    from tsmc_ros.metrics_cli import compute_and_write
+
+    bag, out = Path(argv[0]), Path(argv[1])
+    info = read_info(bag)
+    decoded_topics = ('/tsmc_controller/tracking', '/tsmc_controller/reference',
+                      '/joint_states', '/armature_current_cmd', '/sim_driver/ground_truth')
+    decoded = sum(info.counts.get(t, 0) for t in decoded_topics)
+    t0 = time.perf_counter()
+    compute_and_write([bag], out, figures=False)
+    wall = time.perf_counter() - t0
+    result.write_text(json.dumps({'wall': wall, 'decoded': decoded,
+                                  'total': sum(info.counts.values()),
+                                  'rate': decoded / wall,
+                                  'sim_s': realtime_bag_seconds(info.counts)}))
+    return 0
+
+
+def realtime_bag_seconds(counts: dict[str, int]) -> float:
+    return counts.get('/joint_states', 0) * PERIOD_NS * 1e-9
+
+
+ROLES: dict[str, Callable[[Path, list[str]], int]] = {
+    'pong': role_pong, 'ping': role_ping, 'driver': role_driver,
+    'composed': lambda r, a: role_driver(r, a, composed=True),
+    'bare': role_bare, 'inprocess': role_inprocess, 'compute': role_compute,
+    'metrics': role_metrics,
+}
+
+
+# ============================================================================================
+# statistics
+
+
+def loop_rate(k: list[int], t: list[int]) -> float:
+    """Samples per second over the published samples (first to last publish)."""
+    if len(t) < 2 or t[-1] <= t[0]:
+        return float('nan')
+    return (k[-1] - k[0]) / ((t[-1] - t[0]) * 1e-9)
+
+
+def jitter_us(k: list[int], t: list[int]) -> dict[str, float]:
+    """|t_{k+1} - t_k - T| over consecutive published samples (us): p50, p99, max; and the
+    achieved rate of published samples (Hz)."""
+    ka, ta = np.asarray(k, dtype=np.int64), np.asarray(t, dtype=np.int64)
+    if len(ta) < 3:
+        return {'p50': math.nan, 'p99': math.nan, 'max': math.nan, 'rate': math.nan}
+    consecutive = np.diff(ka) == 1
+    dev = np.abs(np.diff(ta)[consecutive] - PERIOD_NS) * 1e-3
+    rate = (len(ta) - 1) / ((ta[-1] - ta[0]) * 1e-9)
+    return {'p50': float(np.median(dev)), 'p99': float(np.percentile(dev, 99)),
+            'max': float(dev.max()), 'rate': rate}
+
+
+@dataclass
+class Row:
+    """One line of the table: values of every repetition and the target."""
+
+    item: str
+    name: str
+    unit: str
+    values: list[float] = field(default_factory=list)
+    target: str = ''
+    check: Callable[[float], bool] | None = None
+    fmt: str = '.3g'
+
+    @property
+    def median(self) -> float:
+        v = [x for x in self.values if not math.isnan(x)]
+        return float(np.median(v)) if v else math.nan
+
+    def cell(self, x: float) -> str:
+        if math.isnan(x):
+            return '-'
+        return format(x, self.fmt)
+
+    def verdict(self) -> str:
+        if self.check is None:
+            return ''
+        if math.isnan(self.median):
+            return 'not measured'
+        return 'met' if self.check(self.median) else '**not met**'
+
+
+# ============================================================================================
+# the benchmark
+
+
+class Bench:
+    def __init__(self, cfg: BenchConfig, workdir: Path, env: dict[str, str],
+                 log: Callable[[str], None]) -> None:
+        self.cfg, self.workdir, self.env, self.log = cfg, workdir, env, log
+        self.runner = Runner(workdir, env)
+        self.reps: list[dict[str, Any]] = []
+        self.mem: dict[str, list[float]] = {}
+        self.cpu_shares: dict[str, list[float]] = {}
+        self.notes: list[str] = []
+
+    def _mem(self, c: Child, label: str) -> None:
+        self.mem.setdefault(label, []).append(c.maxrss_mb)
+
+    # -- items 1-3 --------------------------------------------------------------------------
+    def pingpong(self, r: int) -> dict[str, Any]:
+        res_pong, res_ping = self.workdir / f'pong{r}.json', self.workdir / f'ping{r}.json'
+        pong = self.runner.role('pong', 'pong', res_pong)
+        try:
+            _wait_line(pong, 'pong: ready', 60.0)
+            ping = self.runner.role('ping', 'ping', res_ping, str(self.cfg.pingpong_count))
+            ping.wait(120.0)
+            _check(ping, 'ping-pong')
+        finally:
+            pong.stop()
+        self._mem(ping, 'ping-pong: ping')
+        self._mem(pong, 'ping-pong: pong')
+        return _load(res_ping)
+
+    def _driver_params(self, mode: str, duration: float, subscribers: int) -> list[str]:
+        return ['--ros-args', '-p', f'mode:={mode}', '-p', f'duration:={duration!r}',
+                '-p', f'wait_for_subscribers:={subscribers}']
+
+    def _ctrl_args(self, controller: str = 'tsmc') -> list[str]:
+        from tsmc_ros.config import config_path
+        return ['--ros-args', '--params-file', str(config_path(controller)),
+                '-p', f'controller_type:={controller}']
+
+    def lockstep_separate(self, r: int) -> dict[str, Any]:
+        res = self.workdir / f'lockstep{r}.json'
+        ctrl = self.runner.start('controller', ['controller', *self._ctrl_args()])
+        try:
+            drv = self.runner.role('sim_driver', 'driver', res, '--', *self._driver_params(
+                'lockstep', self.cfg.lockstep_duration, 1))
+            drv.wait(600.0)
+            _check(drv, 'lockstep sim_driver')
+        finally:
+            ctrl.stop()
+        _check(ctrl, 'lockstep controller')
+        self._mem(drv, 'lockstep: sim_driver')
+        self._mem(ctrl, 'lockstep: controller')
+        return self._driver_result(res)
+
+    def composed(self, r: int) -> dict[str, Any]:
+        res = self.workdir / f'composed{r}.json'
+        drv = self.runner.role('composed', 'composed', res, '--', '--controller-args',
+                               *self._ctrl_args(), '--driver-args',
+                               *self._driver_params('lockstep', self.cfg.lockstep_duration, 1))
+        drv.wait(600.0)
+        _check(drv, 'composed')
+        self._mem(drv, 'composed: driver + controller')
+        return self._driver_result(res)
+
+    def _driver_result(self, res: Path) -> dict[str, Any]:
+        d = _load(res)
+        if d['rc'] != 0:
+            raise BenchError(f'driver exited with {d["rc"]}')
+        d['rate'] = loop_rate(d['k'], d['t'])
+        return d
+
+    def inprocess(self, r: int) -> dict[str, Any]:
+        res = self.workdir / f'inprocess{r}.json'
+        c = self.runner.role('inprocess', 'inprocess', res, '--', 'tsmc',
+                             repr(self.cfg.lockstep_duration))
+        c.wait(600.0)
+        _check(c, 'in-process backend')
+        self._mem(c, 'in-process backend')
+        return _load(res)
+
+    # -- items 4, 5 -------------------------------------------------------------------------
+    def bare(self, r: int) -> dict[str, Any]:
+        res = self.workdir / f'bare{r}.json'
+        c = self.runner.role('bare', 'bare', res, '--', repr(self.cfg.bare_duration))
+        c.wait(self.cfg.bare_duration + 120.0)
+        _check(c, 'bare deadline loop')
+        self._mem(c, 'bare deadline loop')
+        d = _load(res)
+        d['jitter'] = jitter_us(d['k'], d['t'])
+        d['miss_rate'] = d['misses'] / d['samples']
+        return d
+
+    def realtime(self, r: int) -> dict[str, Any]:
+        from tsmc_ros.recorder import READY_TEXT
+
+        bag = self.workdir / f'realtime_bag{r}'
+        res = self.workdir / f'realtime{r}.json'
+        rec = self.runner.start('recorder', ['recorder', '--ros-args', '-p', f'output:={bag}',
+                                             '-p', 'overwrite:=true', '-p', 'run_name:=bench',
+                                             '-p', 'controller_type:=tsmc'])
+        ctrl = drv = None
+        samples: list[tuple[float, float, float, float]] = []   # wall, cpu rec, ctrl, drv
+        try:
+            _wait_line(rec, READY_TEXT.split('{')[0].strip(), 60.0)
+            ctrl = self.runner.start('controller', ['controller', *self._ctrl_args()])
+            # The driver only waits for its own peers; give the recorder time to match the
+            # controller's publishers too, so the first commands are recorded.
+            _wait_line(ctrl, 'active: answering', 60.0)
+            time.sleep(1.0)
+            drv = self.runner.role('sim_driver', 'driver', res, '--', *self._driver_params(
+                'realtime', self.cfg.realtime_duration, 2))
+            end = time.monotonic() + self.cfg.realtime_duration + 120.0
+            while drv.alive():
+                if time.monotonic() > end:
+                    raise BenchError(f'realtime run overran; driver log:\n{drv.tail()}')
+                if 'realtime at' in drv.text() or samples:
+                    samples.append((time.monotonic(), rec.cpu_now(), ctrl.cpu_now(),
+                                    drv.cpu_now()))
+                time.sleep(0.25)
+            _check(drv, 'realtime sim_driver')
+            time.sleep(0.3)
+        finally:
+            if ctrl is not None:
+                ctrl.stop()
+            rec.stop()
+        _check(rec, 'recorder')
+        self._mem(drv, 'realtime: sim_driver')
+        self._mem(ctrl, 'realtime: controller')
+        self._mem(rec, 'realtime: recorder')
+        d = self._driver_result(res)
+        d['jitter'] = jitter_us(d['k'], d['t'])
+        steps = max(d['counts'].get('steps', 0), 1)
+        d['miss_rate'] = d['counts'].get('deadline_misses', 0) / steps
+        d['bag'] = str(bag)
+        closed = [ln for ln in rec.text().splitlines() if 'tsmc_recorder: closed' in ln]
+        if not closed:
+            raise BenchError(f'recorder did not report closing the bag; log:\n{rec.tail()}')
+        words = closed[-1].split()
+        d['rec_messages'] = int(words[words.index('messages,') - 1])
+        d['rec_reported'] = int(words[words.index('drops') - 1])
+        # The recorder counts gaps in /joint_states stamps as drops; in realtime mode those
+        # include samples the driver skipped after an overrun (never published). Drops proper:
+        # middleware message-lost events + driver samples published but not in the bag.
+        from tsmc_ros import topics
+        from tsmc_ros.bag import read_info
+        info = read_info(bag)
+        rec_drops = json.loads(info.custom.get('drops', '{}') or '{}')
+        published = len(d['k'])
+        d['rec_lost_events'] = int(rec_drops.get('message_lost_events', 0))
+        d['rec_drops'] = d['rec_lost_events'] + sum(
+            max(0, published - info.counts.get(t, 0))
+            for t in (topics.JOINT_STATES, topics.CLOCK, topics.GROUND_TRUTH))
+        d['rec_missing_cmd'] = published - info.counts.get(topics.CURRENT_CMD, 0)
+        # CPU share over the middle of the run (startup and teardown excluded): skip the
+        # first 20 % of the samples (imports, discovery, the startup wait).
+        if len(samples) >= 4:
+            a = samples[max(1, len(samples) // 5)]
+            b = samples[-1]
+            dt = b[0] - a[0]
+            d['cpu_share'] = {name: (b[i] - a[i]) / dt for i, name in
+                              ((1, 'recorder'), (2, 'controller'), (3, 'sim_driver'))}
+        else:
+            d['cpu_share'] = {'recorder': math.nan, 'controller': math.nan,
+                              'sim_driver': math.nan}
+        return d
+
+    def metrics(self, r: int, bag: str) -> dict[str, Any]:
+        res = self.workdir / f'metrics{r}.json'
+        c = self.runner.role('metrics', 'metrics', res, '--', bag,
+                             str(self.workdir / f'metrics_out{r}'))
+        c.wait(600.0)
+        _check(c, 'metrics')
+        self._mem(c, 'metrics')
+        return _load(res)
+
+    def compute(self, r: int) -> dict[str, Any]:
+        res = self.workdir / f'compute{r}.json'
+        c = self.runner.role('compute', 'compute', res, '--', str(self.cfg.compute_samples))
+        c.wait(600.0)
+        _check(c, 'compute')
+        self._mem(c, 'compute microbenchmark')
+        return _load(res)
+
+    # -- all --------------------------------------------------------------------------------
+    def run(self) -> None:
+        for r in range(self.cfg.repeat):
+            rep: dict[str, Any] = {}
+            t0 = time.monotonic()
+            self.log(f'repetition {r + 1}/{self.cfg.repeat}: ping-pong ceiling')
+            rep['pingpong'] = self.pingpong(r)
+            self.log('  lockstep, separate processes')
+            rep['lockstep'] = self.lockstep_separate(r)
+            self.log('  lockstep, composed')
+            rep['composed'] = self.composed(r)
+            self.log('  in-process backend')
+            rep['inprocess'] = self.inprocess(r)
+            self.log('  ping-pong ceiling (again, after the loops)')
+            rep['pingpong2'] = self.pingpong(r + 1000)
+            self.log('  compute per sample')
+            rep['compute'] = self.compute(r)
+            self.log(f'  bare absolute-deadline loop, {self.cfg.bare_duration:g} s')
+            rep['bare'] = self.bare(r)
+            self.log(f'  realtime 1 kHz with the recorder, {self.cfg.realtime_duration:g} s')
+            rep['realtime'] = self.realtime(r)
+            self.log('  metrics on the realtime bag')
+            rep['metrics'] = self.metrics(r, rep['realtime']['bag'])
+            self.log(f'  repetition {r + 1} took {time.monotonic() - t0:.0f} s')
+            self.reps.append(rep)
+
+    def rows(self) -> list[Row]:
+        R = self.reps
+
+        def col(f: Callable[[dict[str, Any]], float]) -> list[float]:
+            out = []
+            for rep in R:
+                try:
+                    out.append(float(f(rep)))
+                except (KeyError, TypeError, ValueError, ZeroDivisionError):
+                    out.append(math.nan)
+            return out
+
+        def ceiling(rep: dict[str, Any]) -> float:
+            # ping-pong measured before and after the loops; the better of the two
+            return max(rep['pingpong']['rate'], rep['pingpong2']['rate'])
+
+        rows = [
+            Row('1', 'lockstep, separate processes', 'steps/s', col(lambda r: r['lockstep']['rate']),
+                fmt='.0f'),
+            Row('1', 'lockstep, separate processes: real-time factor', 'x',
+                col(lambda r: r['lockstep']['rate'] * PERIOD_NS * 1e-9), fmt='.2f'),
+            Row('1', 'ceiling: rclpy ping-pong JointState, 2 processes', 'round trips/s',
+                col(ceiling), fmt='.0f'),
+            Row('1', 'ping-pong round trip p50', 'us',
+                col(lambda r: r['pingpong']['rtt_p50_us']), fmt='.0f'),
+            Row('1', 'lockstep / ping-pong ceiling', 'ratio',
+                col(lambda r: r['lockstep']['rate'] / ceiling(r)), '>= 0.7',
+                lambda v: v >= 0.7, '.2f'),
+            Row('2', 'lockstep, composed (one process)', 'steps/s',
+                col(lambda r: r['composed']['rate']), fmt='.0f'),
+            Row('2', 'lockstep, composed: real-time factor', 'x',
+                col(lambda r: r['composed']['rate'] * PERIOD_NS * 1e-9), '>= 5',
+                lambda v: v >= 5.0, '.2f'),
+            Row('3', 'in-process backend', 'steps/s', col(lambda r: r['inprocess']['rate']),
+                fmt='.0f'),
+            Row('3', 'in-process backend: real-time factor', 'x',
+                col(lambda r: r['inprocess']['rate'] * PERIOD_NS * 1e-9), '>= 15',
+                lambda v: v >= 15.0, '.2f'),
+            Row('4', 'realtime 1 kHz + recorder: achieved rate', 'Hz',
+                col(lambda r: r['realtime']['jitter']['rate']), fmt='.1f'),
+            Row('4', 'realtime: period jitter p50', 'us',
+                col(lambda r: r['realtime']['jitter']['p50']), fmt='.1f'),
+            Row('4', 'realtime: period jitter p99', 'us',
+                col(lambda r: r['realtime']['jitter']['p99']), fmt='.0f'),
+            Row('4', 'realtime: period jitter max', 'us',
+                col(lambda r: r['realtime']['jitter']['max']), fmt='.0f'),
+            Row('4', 'realtime: deadline-miss rate', '%',
+                col(lambda r: 100 * r['realtime']['miss_rate']), '<= bare + 1 pp',
+                None, '.3f'),
+            Row('4', 'ceiling: bare deadline loop: achieved rate', 'Hz',
+                col(lambda r: r['bare']['jitter']['rate']), fmt='.1f'),
+            Row('4', 'bare loop: period jitter p50', 'us',
+                col(lambda r: r['bare']['jitter']['p50']), fmt='.1f'),
+            Row('4', 'bare loop: period jitter p99', 'us',
+                col(lambda r: r['bare']['jitter']['p99']), fmt='.0f'),
+            Row('4', 'bare loop: period jitter max', 'us',
+                col(lambda r: r['bare']['jitter']['max']), fmt='.0f'),
+            Row('4', 'bare loop: miss rate', '%', col(lambda r: 100 * r['bare']['miss_rate']),
+                fmt='.3f'),
+            Row('4', 'realtime miss rate - bare miss rate', 'pp',
+                col(lambda r: 100 * (r['realtime']['miss_rate'] - r['bare']['miss_rate'])),
+                '<= 1', lambda v: v <= 1.0, '.3f'),
+            Row('5', 'recorder: drops (all package topics, 1 kHz)', 'messages',
+                col(lambda r: r['realtime']['rec_drops']), '0', lambda v: v == 0, '.0f'),
+            Row('5', 'recorder: stamp gaps it reports (= samples the driver skipped)', 'samples',
+                col(lambda r: r['realtime']['rec_reported']), fmt='.0f'),
+            Row('5', 'driver: samples skipped after an overrun (same run)', 'samples',
+                col(lambda r: r['realtime']['counts']['skipped_samples']), fmt='.0f'),
+            Row('5', 'samples published without a recorded command (late or missed)', 'samples',
+                col(lambda r: r['realtime']['rec_missing_cmd']), fmt='.0f'),
+            Row('5', 'recorder: messages written', 'messages',
+                col(lambda r: r['realtime']['rec_messages']), fmt='.0f'),
+            Row('5', 'recorder: CPU share of one core', '%',
+                col(lambda r: 100 * r['realtime']['cpu_share']['recorder']), fmt='.1f'),
+            Row('5', 'controller node: CPU share of one core (same run)', '%',
+                col(lambda r: 100 * r['realtime']['cpu_share']['controller']), fmt='.1f'),
+            Row('5', 'sim_driver node: CPU share of one core (same run)', '%',
+                col(lambda r: 100 * r['realtime']['cpu_share']['sim_driver']), fmt='.1f'),
+        ]
+        for c in CONTROLLERS:
+            rows.append(Row('6', f'{c} loop.step (filter + law + update) median', 'us',
+                            col(lambda r, c=c: r['compute'][c]['median_us']),
+                            '<= 30' if c == 'tsmc' else '',
+                            (lambda v: v <= 30.0) if c == 'tsmc' else None, '.1f'))
+            rows.append(Row('6', f'{c} loop.step p99', 'us',
+                            col(lambda r, c=c: r['compute'][c]['p99_us']), fmt='.1f'))
+        rows += [
+            Row('6', 'reference (paper sinusoids) per sample, median', 'us',
+                col(lambda r: r['compute']['tsmc']['ref_median_us']), fmt='.1f'),
+            Row('6', 'plant step (PyBullet + actuator solve) median', 'us',
+                col(lambda r: r['compute']['plant']['median_us']), fmt='.1f'),
+            Row('6', 'plant step p99', 'us', col(lambda r: r['compute']['plant']['p99_us']),
+                fmt='.1f'),
+            Row('7', 'metrics: JointState messages decoded per second', 'messages/s',
+                col(lambda r: r['metrics']['rate']), '>= 100k', lambda v: v >= 1e5, '.3g'),
+            Row('7', 'metrics: wall time for the bag', 's', col(lambda r: r['metrics']['wall']),
+                fmt='.2f'),
+            Row('7', 'metrics: bag length (published samples x 1 ms)', 's',
+                col(lambda r: r['metrics']['sim_s']), fmt='.1f'),
+        ]
+        for label, vals in self.mem.items():
+            rows.append(Row('8', f'peak RSS: {label}', 'MB', vals, fmt='.0f'))
+        return rows
+
+
+# ============================================================================================
+# machine and report
+
+
+def machine() -> dict[str, Any]:
+    model = ''
+    try:
+        for ln in Path('/proc/cpuinfo').read_text().splitlines():
+            if ln.startswith('model name'):
+                model = ln.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {'host': platform.node(), 'cpu': model, 'cores': os.cpu_count(),
+            'os': f'{platform.system()} {platform.release()}',
+            'python': platform.python_version(), 'load': os.getloadavg()}
+
+
+def cpu_times() -> list[int]:
+    """Aggregate /proc/stat jiffies: user nice system idle iowait irq softirq steal."""
+    try:
+        return [int(x) for x in Path('/proc/stat').read_text().split('\n', 1)[0].split()[1:9]]
+    except OSError:
+        return [0] * 8
+
+
+def steal_share(a: list[int], b: list[int]) -> tuple[float, float]:
+    """(steal, busy) as fractions of all CPU time between two /proc/stat readings."""
+    d = [y - x for x, y in zip(a, b)]
+    total = sum(d)
+    if total <= 0:
+        return math.nan, math.nan
+    return d[7] / total, (total - d[3] - d[4]) / total
+
+
+def render(bench: Bench, cfg: BenchConfig, m0: dict[str, Any], m1: dict[str, Any],
+           steal: float, busy: float, started: datetime, wall: float) -> str:
+    rows = bench.rows()
+    r = cfg.repeat
+    lines = [
+        '# tsmc_ros benchmarks', '',
+        f'Generated by `tsmc bench{" --quick" if cfg.quick else ""} --repeat {r}` '
+        f'(tsmc_ros {__version__}) on {started:%Y-%m-%d %H:%M} UTC, {wall:.0f} s wall.', '',
+        f'- machine: `{m0["host"]}`, {m0["cores"]} cores ({m0["cpu"] or "unknown CPU"}), '
+        f'{m0["os"]}, Python {m0["python"]}',
+        f'- load average before: {m0["load"][0]:.2f} / {m0["load"][1]:.2f} / '
+        f'{m0["load"][2]:.2f} (1/5/15 min), after: {m1["load"][0]:.2f} / {m1["load"][1]:.2f}'
+        f' / {m1["load"][2]:.2f}',
+        f'- during the run: CPU busy {100 * busy:.0f} % of all cores, steal '
+        f'{100 * steal:.1f} % (from /proc/stat)',
+        f'- {r} repetition(s); each value is the median over them, with min and max. '
+        f'Lockstep runs {cfg.lockstep_duration:g} s of sim time; realtime runs '
+        f'{cfg.realtime_duration:g} s at 1 kHz; the bare loop {cfg.bare_duration:g} s; ping-pong '
+        f'{cfg.pingpong_count} round trips (run before and after the loops, the faster one is '
+        f'the ceiling); compute {cfg.compute_samples} samples per controller.',
+        '- ROS: rclpy (Jazzy), Fast DDS, loopback only, EventsExecutor, reliable QoS depth 1000.',
+        '', '| item | measurement | unit | median | min | max | target | verdict |',
+        '|---|---|---|---|---|---|---|---|']
+    for row in rows:
+        v = [x for x in row.values if not math.isnan(x)]
+        lo = min(v) if v else math.nan
+        hi = max(v) if v else math.nan
+        lines.append(f'| {row.item} | {row.name} | {row.unit} | {row.cell(row.median)} | '
+                     f'{row.cell(lo)} | {row.cell(hi)} | {row.target} | {row.verdict()} |')
+    lines += ['', '## Definitions', '',
+              '- steps/s: (k_last - k_first) / (t_last - t_first) over the driver\'s published '
+              'samples (start-up and discovery excluded); real-time factor = steps/s / 1000.',
+              '- ping-pong: one sensor_msgs/JointState out, one back, between two processes, '
+              'each round trip waited for with `EventsExecutor.spin_once` as the driver waits '
+              'for its command; the driver-controller loop does the same round trip plus '
+              '/clock and ground truth out, four state topics back, the plant step and the law.',
+              '- period jitter: |t_{k+1} - t_k - 1 ms| between consecutive published samples; '
+              'deadline-miss rate: samples whose command did not arrive within 0.8 ms '
+              '(driver counter `deadline_misses`, skipped samples included) / steps. Bare loop: '
+              'the same absolute-deadline wait with no work; a miss is a wake-up later than '
+              '0.8 ms after its deadline (the driver\'s overrun rule).',
+              '- recorder CPU share: CPU seconds of the recorder process per wall second, over '
+              'the last 80 % of the realtime run (from /proc/<pid>/stat); drops: middleware '
+              'message-lost events + samples of /joint_states, /clock and ground truth that the '
+              'driver published but the bag lacks. The recorder\'s own drop count also counts '
+              'samples the driver skipped (stamp gaps); that count is listed separately.',
+              '- compute: `ControlLoop.step` (velocity filter, law, weight update) and '
+              '`ArmPlant.step` timed with perf_counter_ns inside a closed in-process loop.',
+              '- metrics: `compute_and_write` (tables, no figures) on the realtime bag; '
+              'messages/s counts the JointState messages it decodes (5 of the 10 topics).',
+              '- peak RSS: ru_maxrss of each child process (wait4).', '']
+    lines += limits(rows, busy)
+    return '\n'.join(lines) + '\n'
+
+
+def limits(rows: list[Row], busy: float) -> list[str]:
+    """'What limits it' for every missed target, from this run's medians and the profiles
+    taken while writing the benchmark (cProfile; py-spy/pyinstrument are not installed here)."""
+    med = {r.name: r.median for r in rows}
+    verdict = {r.name: r.verdict() for r in rows}
+    out = ['## What limits the missed targets', '']
+
+    def missed(name: str) -> bool:
+        return verdict.get(name) == '**not met**'
+
+    plant = med.get('plant step (PyBullet + actuator solve) median', math.nan)
+    law = med.get('tsmc loop.step (filter + law + update) median', math.nan)
+    ref = med.get('reference (paper sinusoids) per sample, median', math.nan)
+    load = (f'The machine was {100 * busy:.0f} % busy during the run (other work included), '
+            'so every Python-bound number here is slower than on an idle core.')
+    if missed('lockstep / ping-pong ceiling'):
+        out.append(
+            f'- (1) lockstep/ping-pong = {med["lockstep / ping-pong ceiling"]:.2f}: one lockstep '
+            f'step is the ping-pong round trip plus, serially, the plant step ({plant:.0f} us), '
+            f'the law ({law:.0f} us), the reference ({ref:.0f} us), 3 publishes in the driver and '
+            '5 in the controller (the 4 state topics go out after the command, but they occupy '
+            'the controller before it can take the next sample) and the decoding of the '
+            'subscriptions; the ping-pong does one publish and one take per side. The gap is '
+            'Python work per sample in the two nodes, not transport.')
+    if missed('lockstep, composed: real-time factor'):
+        out.append(
+            f'- (2) composed {med["lockstep, composed: real-time factor"]:.2f}x: one process does '
+            'all of the above on one core, serially: plant + law + 8 publishes + 8 takes through '
+            'Fast DDS (intra-process delivery still serializes in rclpy) per step.')
+    if missed('in-process backend: real-time factor'):
+        rt = med['in-process backend: real-time factor']
+        out.append(
+            f'- (3) in-process {rt:.2f}x: 15x needs <= 66.7 us per step; the plant step alone '
+            f'is {plant:.0f} us (5 PyBullet calls: mass matrix, inverse dynamics, motor command, '
+            'stepSimulation, joint states; plus the 3x3 solve), the tsmc step '
+            f'{law:.0f} us and the reference {ref:.0f} us, then the recording of 16 arrays per '
+            'sample. Each is tens of numpy/PyBullet calls on 3-element arrays, so call overhead '
+            '(~0.5-1 us each), not arithmetic, sets the cost.')
+    if missed('tsmc loop.step (filter + law + update) median'):
+        out.append(
+            f'- (6) tsmc {law:.1f} us: about 45 numpy calls per sample (filter 4, manifold 8 '
+            'with the boundary-layer branch skipped when every |e_i| > es_i, RBF phi 8, output, '
+            'sig, robust term, column norms, weight update 6) at 0.5-1 us each; keeping the '
+            'results bit-identical to the reference rules out replacing numpy ufuncs (SIMD exp '
+            'and pow) by math-module scalars. ' + load)
+    if missed('realtime miss rate - bare miss rate'):
+        out.append(
+            '- (4) realtime: each sample needs the driver, the controller and the recorder to '
+            'run within 0.8 ms on 2 cores shared with the rest of the machine; when the cores '
+            'are taken (see busy and steal above) the command is late. The bare loop needs only '
+            'its own wake-up. ' + load)
+    if missed('recorder: drops (all package topics, 1 kHz)'):
+        out.append(
+            '- (5) recorder drops: messages published by the driver that the bag lacks; at 1 kHz '
+            'with 10 topics the recorder is one Python callback per message (~8 k/s).')
+    if missed('metrics: JointState messages decoded per second'):
+        out.append('- (7) metrics: chunk scanning is a Python loop over every record (all topics '
+                   'of the bag); decoding is column-wise numpy.')
+    if len(out) == 2:
+        out.append('- none: every target was met in this run.')
+    out.append('')
+    return out
+
+
+def _ros_env(domain_id: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.pop('ROS_STATIC_PEERS', None)
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['PYTHONUNBUFFERED'] = '1'
+    env.setdefault('MPLBACKEND', 'Agg')
+    return env
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog='tsmc bench', description=__doc__.split('\n\n')[0])
+    ap.add_argument('--quick', action='store_true',
+                    help='short smoke run: 1 repetition, sub-second runs (numbers not meaningful)')
+    ap.add_argument('--repeat', type=int, default=None, help='repetitions (default 3; quick 1)')
+    ap.add_argument('--out', type=Path, default=Path('BENCHMARKS.md'), help='report file')
+    ap.add_argument('--workdir', type=Path, default=None,
+                    help='keep logs, results and bags here (default: a temporary directory)')
+    ap.add_argument('--domain-id', type=int, default=None,
+                    help='ROS_DOMAIN_ID of every child (default: $ROS_DOMAIN_ID, else 101)')
+    ap.add_argument('--lockstep-duration', type=float, default=None, help='sim s, items 1-3')
+    ap.add_argument('--realtime-duration', type=float, default=None, help='s, items 4, 5, 7')
+    ap.add_argument('--role', help=argparse.SUPPRESS)
+    ap.add_argument('--result', type=Path, help=argparse.SUPPRESS)
+    ap.add_argument('rest', nargs='*', help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.repeat is not None and args.repeat < 1:
+        ap.error('--repeat must be >= 1')
+    for name in ('lockstep_duration', 'realtime_duration'):
+        v = getattr(args, name)
+        if v is not None and not (math.isfinite(v) and v > 0):
+            ap.error(f'--{name.replace("_", "-")} must be a positive number of seconds')
+    if args.domain_id is not None and not 0 <= args.domain_id <= 232:
+        ap.error('--domain-id must be in 0..232')
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``tsmc bench [--quick] [--repeat N] [--out BENCHMARKS.md]``."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if '--role' in argv:       # child process: the rest after '--' goes to the role verbatim
+        i = argv.index('--') if '--' in argv else len(argv)
+        args = parse_args(argv[:i])
+        if args.role not in ROLES or args.result is None:
+            print(f'tsmc bench: unknown role {args.role!r}', file=sys.stderr)
+            return 2
+        return int(ROLES[args.role](args.result, argv[i + 1:]) or 0)
+    args = parse_args(argv)
+    cfg = BenchConfig.quick_config() if args.quick else BenchConfig()
+    over: dict[str, Any] = {}
+    if args.repeat is not None:
+        over['repeat'] = args.repeat
+    if args.lockstep_duration is not None:
+        over['lockstep_duration'] = args.lockstep_duration
+    if args.realtime_duration is not None:
+        over['realtime_duration'] = over['bare_duration'] = args.realtime_duration
+    if over:
+        cfg = BenchConfig(**{**cfg.__dict__, **over})
+    domain = args.domain_id if args.domain_id is not None else \
+        int(os.environ.get('ROS_DOMAIN_ID', '101'))
+    env = _ros_env(domain)
+    tmp = None
+    if args.workdir is None:
+        tmp = tempfile.TemporaryDirectory(prefix='tsmc_bench_')
+        workdir = Path(tmp.name)
+    else:
+        workdir = args.workdir
+        workdir.mkdir(parents=True, exist_ok=True)
+
+    def log(text: str) -> None:
+        print(f'[{time.strftime("%H:%M:%S")}] {text}', file=sys.stderr, flush=True)
+
+    started = datetime.now(timezone.utc)
+    t0 = time.monotonic()
+    m0, c0 = machine(), cpu_times()
+    log(f'tsmc bench: {cfg.repeat} repetition(s), ROS_DOMAIN_ID={domain} (loopback), '
+        f'work dir {workdir}')
+    bench = Bench(cfg, workdir, env, log)
+    prev = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        bench.run()
+    except BenchError as exc:
+        print(f'tsmc bench: error: {exc}', file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print('tsmc bench: interrupted; no report written', file=sys.stderr)
+        return 0
+    finally:
+        bench.runner.stop_all()
+        for s, h in prev.items():
+            signal.signal(s, h)
+        if tmp is not None:
+            tmp.cleanup()
+    steal, busy = steal_share(c0, cpu_times())
+    if args.workdir is not None:     # raw results (without the per-sample time series)
+        def strip(x: Any) -> Any:
+            if isinstance(x, dict):
+                return {k: strip(v) for k, v in x.items() if k not in ('k', 't')}
+            return x
+        (workdir / 'results.json').write_text(json.dumps(
+            {'config': cfg.__dict__, 'repetitions': strip(bench.reps), 'peak_rss_mb': bench.mem,
+             'machine': m0, 'busy': busy, 'steal': steal}, indent=1, default=float))
+    text = render(bench, cfg, m0, machine(), steal, busy, started, time.monotonic() - t0)
+    print(text)
+    args.out.write_text(text)
+    log(f'wrote {args.out}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
