@@ -174,3 +174,38 @@ def test_truncated_empty_and_foreign_files(tmp_path: Path) -> None:
     (b / 'run_0.mcap').unlink()
     with pytest.raises(BagError, match='missing'):
         bag.read_info(b)
+
+
+def test_fast_reader_equals_record_by_record_reader(tmp_path: Path) -> None:
+    """The column-wise reader and the generic one agree on split bags, mixed layouts (a topic
+    whose CDR offsets change from message to message), duplicated stamps and empty fields."""
+    rng = np.random.default_rng(5)
+    path = tmp_path / 'mixed'
+    names = list(topics.JOINT_NAMES)
+    opts = bag.WriterOptions(split_size=40_000, chunk_size=4096)
+    with bag.BagWriter(path, opts) as w:
+        for t in (topics.JOINT_STATES, topics.CURRENT_CMD, topics.REFERENCE):
+            w.add_topic(t, 'sensor_msgs/msg/JointState')
+        stamps = list(range(600)) + [17, 42]                      # two lockstep re-publishes
+        for i, k in enumerate(stamps):
+            s_ns = k * 1_000_000
+            w.write(topics.JOINT_STATES, bag.encode_joint_state(
+                s_ns, names, rng.normal(size=3).tolist(), (), rng.normal(size=3).tolist()),
+                s_ns + i)
+            w.write(topics.CURRENT_CMD, bag.encode_joint_state(s_ns, names, (), (),
+                                                               rng.normal(size=3).tolist()), s_ns)
+            # mixed layout: a frame_id on every other message shifts every later offset
+            w.write(topics.REFERENCE, bag.encode_joint_state(
+                s_ns, names, rng.normal(size=3).tolist(), rng.normal(size=3).tolist(), (),
+                frame_id='base_link' if k % 2 else ''), s_ns)
+    assert len(bag.bag_files(path)) > 1                             # really split
+    wanted = [topics.JOINT_STATES, topics.CURRENT_CMD, topics.REFERENCE]
+    fast = bag.read_joint_states(path, wanted, fast=True)
+    slow = bag.read_joint_states(path, wanted, fast=False)
+    assert set(fast) == set(slow) == set(wanted)
+    for t in wanted:
+        assert np.array_equal(fast[t].stamp_ns, slow[t].stamp_ns), t
+        assert len(fast[t].stamp_ns) == 600                         # duplicates dropped
+        for field in ('position', 'velocity', 'effort'):
+            a, b = getattr(fast[t], field), getattr(slow[t], field)
+            assert np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True), (t, field)

@@ -9,9 +9,11 @@ When every subscription exists it prints exactly one line on stdout::
 
     tsmc_recorder: ready, recording <N> topics to <bag dir>
 
-Drops it can see are counted: message-lost events of the middleware, and gaps in the
-``/joint_states`` header stamps at the nominal period (equal stamps, a lockstep re-publish, are
-not gaps). They go to ``/diagnostics`` (1 Hz) and into the bag metadata at close. Other nodes'
+Drops are the middleware's message-lost events. Gaps in the ``/joint_states`` header stamps at
+the nominal period are counted apart (``joint_states_gaps``; equal stamps, a lockstep re-publish,
+are not gaps): a gap is a drop or a sample the driver never published (realtime mode skips the
+samples a stall overran, and counts them in its own ``skipped_samples``), and the recorder
+cannot tell which. Both go to ``/diagnostics`` (1 Hz) and into the bag metadata at close. Other nodes'
 parameters are read once ``param_delay`` s after start and again at shutdown, through their
 ``list_parameters`` / ``get_parameters`` services with short timeouts, never on the message path.
 
@@ -233,7 +235,7 @@ class Recorder(Node):
 
     @property
     def drops(self) -> int:
-        return self.lost + self.gaps
+        return self.lost
 
     def _publish_diagnostics(self) -> None:
         if not self.context.ok():
