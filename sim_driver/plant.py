@@ -225,6 +225,27 @@ class PlantParams:
                 for k, v in dataclasses.asdict(self).items()}
 
 
+def solve_spd(A: Vec, b: Vec) -> Vec:
+    """x = A^-1 b for the symmetric positive definite (n, n) A of the actuator solve.
+
+    n = 3 by cofactors in Python floats: np.linalg.solve's dispatch costs ~7-30 us per call on a
+    3x3 here, the cofactors ~1 us. A = M + G^2 Jm + T dF/dq_dot is SPD and well conditioned
+    (the rotor term dominates), so the explicit inverse loses nothing measurable.
+    """
+    if b.shape[0] != 3:
+        return np.linalg.solve(A, b)
+    (a11, a12, a13), (a21, a22, a23), (a31, a32, a33) = A.tolist()
+    b1, b2, b3 = b.tolist()
+    c11 = a22 * a33 - a23 * a32
+    c12 = a23 * a31 - a21 * a33
+    c13 = a21 * a32 - a22 * a31
+    det = a11 * c11 + a12 * c12 + a13 * c13
+    x1 = (c11 * b1 + (a13 * a32 - a12 * a33) * b2 + (a12 * a23 - a13 * a22) * b3) / det
+    x2 = (c12 * b1 + (a11 * a33 - a13 * a31) * b2 + (a13 * a21 - a11 * a23) * b3) / det
+    x3 = (c13 * b1 + (a12 * a31 - a11 * a32) * b2 + (a11 * a22 - a12 * a21) * b3) / det
+    return np.array([x1, x2, x3])
+
+
 class ArmPlant:
     """The simulated arm with its drives and encoders, advanced one control period at a time.
 
@@ -460,7 +481,7 @@ class ArmPlant:
                 rhs = self._GKt * i - F - h
                 if self.params.disturbance_type != 'none':
                     rhs = rhs + self._disturbance(t, noise)
-                qdd = np.linalg.solve(A, rhs)
+                qdd = solve_spd(A, rhs)
             if not np.isfinite(qdd).all():
                 raise PlantDivergedError(
                     f'plant diverged at t = {t:.6f} s (k = {self.k}): non-finite acceleration '
