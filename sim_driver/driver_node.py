@@ -282,8 +282,10 @@ class SimDriver(Node):
         self._republish()
 
     def _republish(self) -> None:
-        self._pub_clock.publish(self._clock_msg)
+        # /joint_states first: the controller starts on it while /clock and the ground truth
+        # go out (the command deadline counts from here).
         self._pub_js.publish(self._js)
+        self._pub_clock.publish(self._clock_msg)
         self._pub_gt.publish(self._gt)
 
     def diagnostics(self) -> dict[str, Any]:
