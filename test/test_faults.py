@@ -154,7 +154,9 @@ def test_controller_sigkill_driver_watchdog_zeroes_current(tmp_path: Path, ros_e
     zero = [s for s, e, _ in after if all(x == 0.0 for x in e)]
     assert zero, 'the current was never zeroed'
     t_zero = zero[0]
-    assert t_zero <= last_stamp + int(round((wd + 1e-3) * 1e9)), (last_stamp, t_zero)
+    # the first sample published at or after t_L + wd + T (realtime may skip the exact one)
+    due = min(s for s, _, _ in after if s >= last_stamp + int(round((wd + 1e-3) * 1e9)))
+    assert t_zero <= due, (last_stamp, t_zero, due)
     assert all(all(x == 0.0 for x in e) for s, e, _ in after if s >= t_zero)
     assert all(any(x != 0.0 for x in e) for s, e, _ in after if s < t_zero)
     rx_zero = next(rx for s, e, rx in after if s == t_zero)

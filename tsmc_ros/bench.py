@@ -684,10 +684,10 @@ class Bench:
             raise BenchError(f'recorder did not report closing the bag; log:\n{rec.tail()}')
         words = closed[-1].split()
         d['rec_messages'] = int(words[words.index('messages,') - 1])
-        d['rec_reported'] = int(words[words.index('drops') - 1])
-        # The recorder counts gaps in /joint_states stamps as drops; in realtime mode those
-        # include samples the driver skipped after an overrun (never published). Drops proper:
-        # middleware message-lost events + driver samples published but not in the bag.
+        d['rec_reported'] = int(words[words.index('stamp') - 1])     # '<g> stamp gaps'
+        # The recorder reports gaps in /joint_states stamps apart from drops: in realtime mode
+        # they are the samples the driver skipped after an overrun (never published). Drops
+        # proper: middleware message-lost events + driver samples published but not in the bag.
         from tsmc_ros import topics
         from tsmc_ros.bag import read_info
         info = read_info(bag)

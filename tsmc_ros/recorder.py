@@ -361,7 +361,7 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 node.close()
                 print(f'tsmc_recorder: closed {node.writer.path}: {node.writer.message_count} '
-                      f'messages, {node.drops} drops', flush=True)
+                      f'messages, {node.drops} drops, {node.gaps} stamp gaps', flush=True)
             except TsmcError as exc:
                 print(f'tsmc recorder: error closing the bag: {exc}', file=sys.stderr)
                 rc = 1
