@@ -433,8 +433,8 @@ def _align(off: int, n: int) -> int:
     return off + (-(off - 4)) % n
 
 
-def _layout(buf: bytes) -> tuple[str, list[str], list[tuple[int, int]]]:
-    """Byte order, names and (offset, count) of position, velocity, effort of one CDR
+def _layout(buf: bytes) -> tuple[str, str, list[str], list[tuple[int, int]]]:
+    """Byte order, frame_id, names and (offset, count) of position, velocity, effort of one CDR
     JointState; BagError if malformed."""
     try:
         if len(buf) < 4 or buf[0] != 0 or buf[1] not in (0, 1):
@@ -442,7 +442,9 @@ def _layout(buf: bytes) -> tuple[str, list[str], list[tuple[int, int]]]:
         e = '<' if buf[1] == 1 else '>'
         off = 12
         (ln,) = struct.unpack_from(e + 'I', buf, off)
-        off += 4 + ln
+        off += 4
+        frame = buf[off:off + ln - 1].decode() if ln else ''
+        off += ln
         off = _align(off, 4)
         (cnt,) = struct.unpack_from(e + 'I', buf, off)
         off += 4
@@ -466,7 +468,7 @@ def _layout(buf: bytes) -> tuple[str, list[str], list[tuple[int, int]]]:
             off += 8 * cnt
     except (struct.error, UnicodeDecodeError, ValueError) as exc:
         raise BagError(f'malformed JointState CDR: {exc}') from exc
-    return e, names, fields
+    return e, frame, names, fields
 
 
 def decode_joint_state(data: bytes | memoryview) -> tuple[int, str, list[str], np.ndarray,
@@ -477,41 +479,11 @@ def decode_joint_state(data: bytes | memoryview) -> tuple[int, str, list[str], n
     Raises :class:`BagError` on a malformed buffer.
     """
     buf = bytes(data)
-    try:
-        if len(buf) < 4 or buf[0] != 0 or buf[1] not in (0, 1):
-            raise BagError('not a plain CDR buffer')
-        e = '<' if buf[1] == 1 else '>'
-        sec, nsec = struct.unpack_from(e + 'iI', buf, 4)
-        off = 12
-        (ln,) = struct.unpack_from(e + 'I', buf, off)
-        off += 4
-        frame = buf[off:off + ln - 1].decode() if ln else ''
-        off += ln
-        off = _align(off, 4)
-        (cnt,) = struct.unpack_from(e + 'I', buf, off)
-        off += 4
-        names = []
-        for _ in range(cnt):
-            off = _align(off, 4)
-            (ln,) = struct.unpack_from(e + 'I', buf, off)
-            off += 4
-            names.append(buf[off:off + ln - 1].decode())
-            off += ln
-        arrays = []
-        for _ in range(3):
-            off = _align(off, 4)
-            (cnt,) = struct.unpack_from(e + 'I', buf, off)
-            off += 4
-            if cnt:
-                off = _align(off, 8)
-            if off + 8 * cnt > len(buf):
-                raise BagError('array runs past the end of the buffer')
-            arrays.append(np.frombuffer(buf, dtype=e + 'f8', count=cnt, offset=off)
-                          .astype(np.float64))
-            off += 8 * cnt
-    except (struct.error, UnicodeDecodeError, ValueError) as exc:
-        raise BagError(f'malformed JointState CDR: {exc}') from exc
-    return sec * 10**9 + nsec, frame, names, arrays[0], arrays[1], arrays[2]
+    e, frame, names, fields = _layout(buf)
+    sec, nsec = struct.unpack_from(e + 'iI', buf, 4)
+    pos, vel, eff = (np.frombuffer(buf, dtype=e + 'f8', count=cnt, offset=off).astype(np.float64)
+                     for off, cnt in fields)
+    return sec * 10**9 + nsec, frame, names, pos, vel, eff
 
 
 def encode_joint_state(stamp_ns: int, names: Sequence[str], position: Sequence[float] = (),
@@ -936,7 +908,7 @@ def _decode_columns(buf: np.ndarray, rec: np.ndarray) -> _Columns | None:
     start = rec + 31
     first = bytes(buf[start[0]:start[0] + width])
     try:
-        e, names, fields = _layout(first)
+        e, _, names, fields = _layout(first)
     except BagError:
         return None
     m = _gather(buf, start, width)
