@@ -72,10 +72,11 @@ def test_replay_bytes_order_timing_and_clock(tmp_path: Path, ros_env: dict[str, 
     assert [d for _, d in got] == data                 # same bytes, same order
     assert cmd == []                                   # topic filter
     assert clock[:5] == [0, 10**6, 2 * 10**6, 3 * 10**6, 4 * 10**6] and clock[-1] == 399 * 10**6
-    # original (header) timing: 399 ms between first and last, never compressed; log times
-    # (3 ms apart) would give ~1.2 s; allow generous slack for a loaded machine
+    # original (header) timing: 399 ms between first and last sent; log times (3 ms apart)
+    # would give ~1.2 s, as-fast-as-possible a few ms. Measured at the receiver, a late first
+    # delivery (a ~22 ms platform stall here) shortens the span, hence the slack below.
     span = got[-1][0] - got[0][0]
-    assert 0.39 <= span < 1.0
+    assert 0.35 <= span < 1.0
 
 
 def test_replay_rate_and_start_offset(tmp_path: Path, ros_env: dict[str, str],

@@ -121,7 +121,10 @@ def test_dds_only_on_loopback_and_every_child_is_localhost(
         while proc.poll() is None and time.monotonic() < end:
             for pid in _descendants(proc.pid) - set(seen):
                 e = _environ(pid)
-                if e is not None and 'tsmc_ros.cli' in e[0]:
+                # between fork and exec a child still shows the experiment's own command line:
+                # take it only once it runs one of the nodes
+                if e is not None and any(f'tsmc_ros.cli {r} ' in e[0] + ' '
+                                         for r in ('recorder', 'controller', 'sim-driver')):
                     seen[pid] = e
             time.sleep(0.02)
         if proc.poll() is None:
