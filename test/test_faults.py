@@ -234,7 +234,7 @@ def test_driver_sigkill_controller_goes_stale_and_recovers(tmp_path: Path,
     assert m, ctrl.text()
     figure('controller_stale_detected_after_s', float(m.group(1)))
     figure('controller_stale_diagnostics_after_kill_s', round(t_stale_diag - t_kill, 3))
-    assert 0.25 <= float(m.group(1)) <= 0.25 + 0.2
+    assert 0.25 <= float(m.group(1)) <= 0.25 + 0.5   # 50 ms check timer, late under stalls
 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])

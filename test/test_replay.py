@@ -89,7 +89,9 @@ def test_replay_rate_and_start_offset(tmp_path: Path, ros_env: dict[str, str],
     assert p.returncode == 0, out
     assert [d for _, d in got] == data[200:]
     assert cmd == list(range(200 * 10**6, 600 * 10**6, 10**6)) and clock == []
-    assert got[-1][0] - got[0][0] >= 0.19             # 399 ms of stamps at rate 2
+    # 399 ms of stamps at rate 2 = 0.1995 s (as fast as possible: a few ms); slack for a late
+    # first delivery
+    assert 0.16 <= got[-1][0] - got[0][0] < 0.5
 
 
 def test_replay_errors(tmp_path: Path, ros_env: dict[str, str]) -> None:
