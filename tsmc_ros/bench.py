@@ -560,6 +560,16 @@ class Bench:
     def _mem(self, c: Child, label: str) -> None:
         self.mem.setdefault(label, []).append(c.maxrss_mb)
 
+    def _one_child(self, role: str, stem: str, r: int, label: str, timeout: float,
+                   *args: str, mem_label: str | None = None) -> dict[str, Any]:
+        """Run one child ``role`` to completion; its JSON result (peak RSS recorded)."""
+        res = self.workdir / f'{stem}{r}.json'
+        c = self.runner.role(role, role, res, '--', *args)
+        c.wait(timeout)
+        _check(c, label)
+        self._mem(c, mem_label or label)
+        return _load(res)
+
     # -- items 1-3 --------------------------------------------------------------------------
     def pingpong(self, r: int) -> dict[str, Any]:
         res_pong, res_ping = self.workdir / f'pong{r}.json', self.workdir / f'ping{r}.json'
@@ -617,22 +627,13 @@ class Bench:
         return d
 
     def inprocess(self, r: int) -> dict[str, Any]:
-        res = self.workdir / f'inprocess{r}.json'
-        c = self.runner.role('inprocess', 'inprocess', res, '--', 'tsmc',
-                             repr(self.cfg.lockstep_duration))
-        c.wait(600.0)
-        _check(c, 'in-process backend')
-        self._mem(c, 'in-process backend')
-        return _load(res)
+        return self._one_child('inprocess', 'inprocess', r, 'in-process backend', 600.0,
+                               'tsmc', repr(self.cfg.lockstep_duration))
 
     # -- items 4, 5 -------------------------------------------------------------------------
     def bare(self, r: int) -> dict[str, Any]:
-        res = self.workdir / f'bare{r}.json'
-        c = self.runner.role('bare', 'bare', res, '--', repr(self.cfg.bare_duration))
-        c.wait(self.cfg.bare_duration + 120.0)
-        _check(c, 'bare deadline loop')
-        self._mem(c, 'bare deadline loop')
-        d = _load(res)
+        d = self._one_child('bare', 'bare', r, 'bare deadline loop',
+                            self.cfg.bare_duration + 120.0, repr(self.cfg.bare_duration))
         d['jitter'] = jitter_us(d['k'], d['t'])
         d['miss_rate'] = d['misses'] / d['samples']
         return d
@@ -712,21 +713,12 @@ class Bench:
         return d
 
     def metrics(self, r: int, bag: str) -> dict[str, Any]:
-        res = self.workdir / f'metrics{r}.json'
-        c = self.runner.role('metrics', 'metrics', res, '--', bag,
-                             str(self.workdir / f'metrics_out{r}'))
-        c.wait(600.0)
-        _check(c, 'metrics')
-        self._mem(c, 'metrics')
-        return _load(res)
+        return self._one_child('metrics', 'metrics', r, 'metrics', 600.0, bag,
+                               str(self.workdir / f'metrics_out{r}'))
 
     def compute(self, r: int) -> dict[str, Any]:
-        res = self.workdir / f'compute{r}.json'
-        c = self.runner.role('compute', 'compute', res, '--', str(self.cfg.compute_samples))
-        c.wait(600.0)
-        _check(c, 'compute')
-        self._mem(c, 'compute microbenchmark')
-        return _load(res)
+        return self._one_child('compute', 'compute', r, 'compute', 600.0,
+                               str(self.cfg.compute_samples), mem_label='compute microbenchmark')
 
     # -- all --------------------------------------------------------------------------------
     def run(self) -> None:

@@ -45,7 +45,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from tsmc_ros import topics
 from tsmc_ros.config import flatten
-from tsmc_ros.core.controllers import (CONTROLLER_TYPES, ControlLoop, Reference, default_params,
+from tsmc_ros.core.controllers import (CONTROLLER_TYPES, ControlLoop, default_params,
                                        make_control_loop)
 from tsmc_ros.core.trajectory import (REFERENCE_MODES, ReferenceManager, TrajectoryPoint,
                                       validate_trajectory)
@@ -355,7 +355,7 @@ class ControllerNode(LifecycleNode):
                            f'{topics.TRAJECTORY}; no command until one is accepted')
             self._cached = None
             return
-        out = self.loop.step(s_ns, q, Reference(sp.q_d, sp.q_d_dot, sp.q_d_ddot), q_dot)
+        out = self.loop.step(s_ns, q, sp, q_dot)         # sp is the law's Reference
         u = out.u
         if not np.isfinite(u).all():
             self._counters['nonfinite_outputs'] += 1

@@ -68,18 +68,15 @@ def run_figures(run: RunSeries, out: Path) -> list[Path]:
             ax.legend(loc='upper right', fontsize=8)
         axes[-1].set_xlabel('t (s)')
         paths.append(_save(fig, out / f'{s}_reference.png'))
-    fig, axes = _grid(n, f'{run.name}: tracking error $e = q_d - q$')
-    for i, ax in enumerate(axes):
-        ax.plot(run.t_e, run.e[:, i], 'C3', lw=0.8)
-        ax.set_ylabel(f'$e_{i + 1}$ (rad)')
-    axes[-1].set_xlabel('t (s)')
-    paths.append(_save(fig, out / f'{s}_error.png'))
-    fig, axes = _grid(n, f'{run.name}: control input (armature current)')
-    for i, ax in enumerate(axes):
-        ax.plot(run.t_u, run.u[:, i], 'C2', lw=0.8)
-        ax.set_ylabel(f'$u_{i + 1}$ (A)')
-    axes[-1].set_xlabel('t (s)')
-    paths.append(_save(fig, out / f'{s}_input.png'))
+    for t, x, color, sym, unit, title, stem in (
+            (run.t_e, run.e, 'C3', 'e', 'rad', 'tracking error $e = q_d - q$', 'error'),
+            (run.t_u, run.u, 'C2', 'u', 'A', 'control input (armature current)', 'input')):
+        fig, axes = _grid(n, f'{run.name}: {title}')
+        for i, ax in enumerate(axes):
+            ax.plot(t, x[:, i], color, lw=0.8)
+            ax.set_ylabel(f'${sym}_{i + 1}$ ({unit})')
+        axes[-1].set_xlabel('t (s)')
+        paths.append(_save(fig, out / f'{s}_{stem}.png'))
     return paths
 
 
