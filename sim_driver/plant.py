@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -48,7 +49,7 @@ DISTURBANCE_TYPES = ('none', 'sine', 'step', 'pulse', 'noise')
 DRIVER_KEYS = frozenset({
     'mode', 'duration', 'seed', 'watchdog_timeout', 'lockstep_timeout', 'lockstep_retries',
     'startup_timeout', 'wait_for_subscribers', 'wait_for_recorder', 'deadline', 'publish_velocity',
-    'diagnostics_period', 'use_sim_time', 'start_type_description_service',
+    'diagnostics_period', 'sched_priority', 'use_sim_time', 'start_type_description_service',
 })
 
 # Per-joint parameters: a scalar is broadcast to every joint.
@@ -226,24 +227,49 @@ class PlantParams:
 
 
 def solve_spd(A: Vec, b: Vec) -> Vec:
-    """x = A^-1 b for the symmetric positive definite (n, n) A of the actuator solve.
+    """x = A^-1 b (shape (n,)) for a symmetric positive definite (n, n) A; numpy in and out."""
+    return np.array(_solve_shifted(A.tolist(), [0.0] * len(b), np.asarray(b).tolist()))
 
-    n = 3 by cofactors in Python floats: np.linalg.solve's dispatch costs ~7-30 us per call on a
-    3x3 here, the cofactors ~1 us. A = M + G^2 Jm + T dF/dq_dot is SPD and well conditioned
-    (the rotor term dominates), so the explicit inverse loses nothing measurable.
+
+def _solve_shifted(M: Sequence[Sequence[float]], d: Sequence[float],
+                   b: Sequence[float]) -> list[float]:
+    """x = (M + diag(d))^-1 b in Python floats: M n rows of n values, d and b n values each.
+
+    n = 3 by cofactors: np.linalg.solve's dispatch costs ~7-30 us per call on a 3x3 here, the
+    cofactors ~1 us. The actuator matrix A = M + diag(G^2 Jm + dt dF/dq_dot) is SPD and well
+    conditioned (the rotor term dominates), so the explicit inverse loses nothing measurable.
+    A singular A gives NaNs, which the caller reports as a divergence. Other n go to numpy.
     """
-    if b.shape[0] != 3:
-        return np.linalg.solve(A, b)
-    (a11, a12, a13), (a21, a22, a23), (a31, a32, a33) = A.tolist()
-    b1, b2, b3 = b.tolist()
+    if len(b) != 3:
+        try:
+            return np.linalg.solve(np.array(M, dtype=float) + np.diag(d), b).tolist()
+        except np.linalg.LinAlgError:        # singular, or NaNs in A or b
+            return [math.nan] * len(b)
+    (a11, a12, a13), (a21, a22, a23), (a31, a32, a33) = M
+    a11, a22, a33 = a11 + d[0], a22 + d[1], a33 + d[2]
+    b1, b2, b3 = b
     c11 = a22 * a33 - a23 * a32
     c12 = a23 * a31 - a21 * a33
     c13 = a21 * a32 - a22 * a31
     det = a11 * c11 + a12 * c12 + a13 * c13
-    x1 = (c11 * b1 + (a13 * a32 - a12 * a33) * b2 + (a12 * a23 - a13 * a22) * b3) / det
-    x2 = (c12 * b1 + (a11 * a33 - a13 * a31) * b2 + (a13 * a21 - a11 * a23) * b3) / det
-    x3 = (c13 * b1 + (a12 * a31 - a11 * a32) * b2 + (a11 * a22 - a12 * a21) * b3) / det
-    return np.array([x1, x2, x3])
+    if det == 0.0:
+        return [math.nan] * 3
+    return [(c11 * b1 + (a13 * a32 - a12 * a33) * b2 + (a12 * a23 - a13 * a22) * b3) / det,
+            (c12 * b1 + (a11 * a33 - a13 * a31) * b2 + (a13 * a21 - a11 * a23) * b3) / det,
+            (c13 * b1 + (a12 * a31 - a11 * a32) * b2 + (a11 * a22 - a12 * a21) * b3) / det]
+
+
+def _mat_vec_add(M: Sequence[Sequence[float]], x: Sequence[float],
+                 h: Sequence[float]) -> list[float]:
+    """M x + h in Python floats (M n rows of n values; x, h n values); unrolled for n = 3."""
+    if len(x) == 3:
+        x1, x2, x3 = x
+        return [m1 * x1 + m2 * x2 + m3 * x3 + hj for (m1, m2, m3), hj in zip(M, h)]
+    return [sum(map(operator.mul, row, x)) + hj for row, hj in zip(M, h)]
+
+
+def _finite(xs: Sequence[float]) -> bool:
+    return all(map(math.isfinite, xs))
 
 
 class ArmPlant:
@@ -252,6 +278,11 @@ class ArmPlant:
     State after construction or :meth:`reset`: q = initial_position (0), q_dot = initial_velocity
     (0), t = 0, k = 0. ``step(u)`` applies armature current u (A, shape (n,)) over [t_k, t_k+1].
     Bit-for-bit deterministic for the same params, seed and command sequence.
+
+    The per-step arithmetic runs on Python floats (for n = 3, each numpy call costs more than the
+    arithmetic it does). The state vectors are kept as lists; the public numpy arrays q, q_dot,
+    q_ddot, current and tau_joint ((n,) float64) are built on first read after each step (most
+    callers read only some of them) and then returned as the same object until the next step.
     """
 
     def __init__(self, params: PlantParams, seed: int = 0) -> None:
@@ -263,16 +294,21 @@ class ArmPlant:
         self._dt = p.physics_dt
         self._T = p.period
         self._period_ns = p.period_ns
-        # Actuator table as arrays (joint side).
+        # Actuator table (joint side).
         G = np.asarray(p.gear_ratio)
-        self._GKt = G * np.asarray(p.torque_constant)
+        GKt = G * np.asarray(p.torque_constant)
         self._Jr = G * G * np.asarray(p.rotor_inertia)                    # reflected rotor inertia
-        self._Bv = np.asarray(p.joint_viscous) + G * G * np.asarray(p.motor_viscous)
-        self._Fc = G * np.asarray(p.motor_coulomb)                        # Coulomb at the joint
-        self._vc = np.asarray(p.coulomb_velocity)
-        self._imax = np.asarray(p.current_limit)
-        self._res = np.asarray(p.encoder_resolution)
+        Bv = np.asarray(p.joint_viscous) + G * G * np.asarray(p.motor_viscous)
+        Fc = G * np.asarray(p.motor_coulomb)                              # Coulomb at the joint
+        vc = np.asarray(p.coulomb_velocity)
+        # Per joint j: (G Kt, B + G^2 Bm, Fc, v_c, Fc / v_c, G^2 Jm) as Python floats for step().
+        self._act = tuple(zip(*(a.tolist() for a in (GKt, Bv, Fc, vc, Fc / vc, self._Jr))))
+        self._GKt = GKt.tolist()
+        self._imax = p.current_limit
+        self._res = p.encoder_resolution
+        self._enc_noise = p.encoder_noise
         self._amp = np.asarray(p.disturbance_amplitude)
+        self._dist = p.disturbance_type
         self._lag_alpha = 1.0 - math.exp(-self._dt / p.current_lag) if p.current_lag > 0 else 1.0
         self._zeros = [0.0] * self._n
         self._client = -1
@@ -321,10 +357,10 @@ class ArmPlant:
                 f'(and it may have no other movable joint); it has {sorted(by_name)}')
         self._jidx = [by_name[nm] for nm in p.joint_names]
         # PyBullet's M and h are in URDF joint order; ours is joint_names order.
-        # q_body = q[perm], M = M_body[inv][:, inv], h = h_body[inv].
+        # q_body = q[perm], M = M_body[inv][:, inv], h = h_body[inv] (None: same order).
         perm = np.argsort(self._jidx)
-        self._perm = None if np.array_equal(perm, np.arange(self._n)) else perm
-        self._inv = np.argsort(perm)
+        self._perm = None if np.array_equal(perm, np.arange(self._n)) else perm.tolist()
+        self._inv = np.argsort(perm).tolist()
         # No PyBullet damping: all friction comes from the actuator model.
         for link in range(-1, pb.getNumJoints(body, physicsClientId=c)):
             pb.changeDynamics(body, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
@@ -354,20 +390,64 @@ class ArmPlant:
             raise ParameterError(f'reset state must be {self._n} finite values each, '
                                  f'got q0={q0}, q_dot0={q_dot0}')
         self._build_world()
-        for j, qi, qdi in zip(self._jidx, q, qd):
-            pb.resetJointState(self._body, j, float(qi), float(qdi), physicsClientId=self._client)
+        for j, qi, qdi in zip(self._jidx, q.tolist(), qd.tolist()):
+            pb.resetJointState(self._body, j, qi, qdi, physicsClientId=self._client)
         ss = np.random.SeedSequence(self.seed)
         self._rng_enc, self._rng_dist = (np.random.default_rng(s) for s in ss.spawn(2))
         self.k = 0
         self.t = 0.0
-        self.q = q
-        self.q_dot = qd
-        self.q_ddot = np.zeros(self._n)          # last substep's acceleration (rad/s^2)
-        self.current = np.zeros(self._n)
-        self.tau_joint = np.zeros(self._n)
         self.saturation_count = 0
-        self._y_prev = self._quantize(q)
-        self._y = self._y_prev
+        self._set_state(q.tolist(), qd.tolist(), [0.0] * self._n, [0.0] * self._n)
+        self._q_ddot_list, self._q_ddot_array = [0.0] * self._n, None
+        self._y_prev = self._y = self._quantize(self._q_list)
+
+    def _set_state(self, q: list[float], q_dot: list[float], current: list[float],
+                   tau_joint: list[float]) -> None:
+        """Store the state lists of a new sample; the public arrays are rebuilt on first read."""
+        self._q_list, self._q_dot_list, self._current_list = q, q_dot, current
+        self._tau_joint_list = tau_joint
+        self._q_array = self._q_dot_array = self._current_array = self._tau_joint_array = None
+
+    # -- state (rebuilt as numpy arrays on the first read after each step) -------------------
+    @property
+    def q(self) -> Vec:
+        """Joint positions q_k (rad, (n,)), ground truth."""
+        a = self._q_array
+        if a is None:
+            a = self._q_array = np.array(self._q_list)
+        return a
+
+    @property
+    def q_dot(self) -> Vec:
+        """Joint velocities q_dot_k (rad/s, (n,)), ground truth."""
+        a = self._q_dot_array
+        if a is None:
+            a = self._q_dot_array = np.array(self._q_dot_list)
+        return a
+
+    @property
+    def q_ddot(self) -> Vec:
+        """Acceleration of the last physics substep (rad/s^2, (n,)); 0 after a reset."""
+        a = self._q_ddot_array
+        if a is None:
+            a = self._q_ddot_array = np.array(self._q_ddot_list)
+        return a
+
+    @property
+    def current(self) -> Vec:
+        """Armature current applied over the last period, after clamp and lag (A, (n,))."""
+        a = self._current_array
+        if a is None:
+            a = self._current_array = np.array(self._current_list)
+        return a
+
+    @property
+    def tau_joint(self) -> Vec:
+        """Motor torque at the joint G Kt i for that current (N m, (n,))."""
+        a = self._tau_joint_array
+        if a is None:
+            a = self._tau_joint_array = np.array(self._tau_joint_list)
+        return a
 
     def close(self) -> None:
         """Disconnect from PyBullet (idempotent)."""
@@ -391,21 +471,27 @@ class ArmPlant:
             pass
 
     # -- measurement ---------------------------------------------------------------------------
-    def _quantize(self, q: Vec) -> Vec:
-        if self.params.encoder_noise > 0.0:
-            q = q + self._rng_enc.normal(0.0, self.params.encoder_noise, self._n)
-        return np.rint(q / self._res) * self._res + 0.0  # + 0.0: no -0.0 in messages
+    def _quantize(self, q: list[float]) -> list[float]:
+        """Encoder reading of q (rad, n values): noise (if on) added, whole counts times res."""
+        if self._enc_noise > 0.0:
+            q = (np.asarray(q) + self._rng_enc.normal(0.0, self._enc_noise, self._n)).tolist()
+        try:
+            # round() rounds half to even like np.rint; + 0.0: no -0.0 in messages.
+            return [round(x / r) * r + 0.0 for x, r in zip(q, self._res)]
+        except OverflowError:   # q / res = +-inf (absurd noise or resolution): inf, as np.rint
+            return (np.rint(np.divide(q, self._res)) * self._res + 0.0).tolist()
 
     def measure(self) -> Vec:
         """Encoder positions y_k (rad, (n,)): whole counts times the resolution.
 
-        Drawn once per sample (noise included), so repeated calls return the same values.
+        Drawn once per sample (noise included), so repeated calls return the same values
+        (a new array each call).
         """
-        return self._y.copy()
+        return np.array(self._y)
 
     def measured_velocity(self) -> Vec:
         """The drive's velocity estimate (y_k - y_{k-1}) / T (rad/s, (n,)); 0 at k = 0."""
-        return (self._y - self._y_prev) / self._T
+        return (np.array(self._y) - np.array(self._y_prev)) / self._T
 
     @property
     def time_ns(self) -> int:
@@ -418,37 +504,41 @@ class ArmPlant:
 
         Link side only (no rotor inertia, no friction); for checks and analysis.
         """
-        return self._terms(np.asarray(q, dtype=float), np.asarray(q_dot, dtype=float))
+        M, h = self._terms(np.asarray(q, dtype=float).tolist(),
+                           np.asarray(q_dot, dtype=float).tolist())
+        return np.array(M), np.array(h)
 
-    def _terms(self, q: Vec, qd: Vec) -> tuple[Vec, Vec]:
+    def _terms(self, q: list[float], qd: list[float]
+               ) -> tuple[Sequence[Sequence[float]], Sequence[float]]:
+        """M(q) (n rows of n) and h(q, q_dot) (n values) from PyBullet, in joint_names order."""
         c, body, perm = self._client, self._body, self._perm
         if perm is None:
-            ql, qdl = q.tolist(), qd.tolist()
-        else:
-            ql, qdl = q[perm].tolist(), qd[perm].tolist()
-        M = np.array(pb.calculateMassMatrix(body, ql, physicsClientId=c))
-        h = np.array(pb.calculateInverseDynamics(body, ql, qdl, self._zeros, physicsClientId=c))
-        if perm is not None:
-            inv = self._inv
-            M, h = M[np.ix_(inv, inv)], h[inv]
-        return M, h
+            M = pb.calculateMassMatrix(body, q, physicsClientId=c)
+            h = pb.calculateInverseDynamics(body, q, qd, self._zeros, physicsClientId=c)
+            return M, h
+        qb, qdb = [q[j] for j in perm], [qd[j] for j in perm]
+        Mb = pb.calculateMassMatrix(body, qb, physicsClientId=c)
+        hb = pb.calculateInverseDynamics(body, qb, qdb, self._zeros, physicsClientId=c)
+        inv = self._inv
+        return [[Mb[a][b] for b in inv] for a in inv], [hb[a] for a in inv]
 
     @property
     def reflected_inertia(self) -> Vec:
         """G^2 Jm per joint (kg m^2)."""
         return self._Jr.copy()
 
-    def _disturbance(self, t: float, noise: Vec | None) -> Vec:
-        """tau_dist(t) (N m, (n,)): nonzero on [start, start + duration) (duration 0: no end)."""
+    def _disturbance(self, t: float, noise: list[float] | None) -> list[float] | None:
+        """tau_dist(t) (N m, n values), None while it is zero: nonzero on [start, start + duration)
+        (duration 0: no end). ``noise`` is this period's draw for the noise type."""
         p = self.params
-        if (p.disturbance_type == 'none' or t < p.disturbance_start
+        if (self._dist == 'none' or t < p.disturbance_start
                 or 0.0 < p.disturbance_duration <= t - p.disturbance_start):
-            return np.zeros(self._n)
-        if p.disturbance_type in ('step', 'pulse'):
-            return self._amp.copy()
-        if p.disturbance_type == 'sine':
-            return self._amp * math.sin(2.0 * math.pi * p.disturbance_frequency
-                                        * (t - p.disturbance_start))
+            return None
+        if self._dist in ('step', 'pulse'):
+            return p.disturbance_amplitude
+        if self._dist == 'sine':
+            s = math.sin(2.0 * math.pi * p.disturbance_frequency * (t - p.disturbance_start))
+            return [a * s for a in p.disturbance_amplitude]
         assert noise is not None
         return noise
 
@@ -460,49 +550,57 @@ class ArmPlant:
         is left untouched); PlantDivergedError if the state becomes non-finite.
         """
         u = np.asarray(u_cmd, dtype=float)
-        if u.shape != (self._n,) or not np.isfinite(u).all():
+        ul = u.tolist() if u.shape == (self._n,) else None
+        if ul is None or not _finite(ul):
             raise ParameterError(f'armature current command must be {self._n} finite values, got {u_cmd!r}')
-        imax = self._imax
-        self.saturation_count += int(np.count_nonzero(np.abs(u) > imax))
-        i_cmd = np.clip(u, -imax, imax)
-        noise = (self._amp * self._rng_dist.standard_normal(self._n)
-                 if self.params.disturbance_type == 'noise' else None)
+        i_cmd = []                                  # sat(u)
+        for uj, imax in zip(ul, self._imax):
+            if uj > imax:
+                uj = imax
+                self.saturation_count += 1
+            elif uj < -imax:
+                uj = -imax
+                self.saturation_count += 1
+            i_cmd.append(uj)
+        # One draw per period, so the stream does not depend on the substep count.
+        noise = ((self._amp * self._rng_dist.standard_normal(self._n)).tolist()
+                 if self._dist == 'noise' else None)
         c, body, jidx, dt = self._client, self._body, self._jidx, self._dt
-        q, qd, i = self.q, self.q_dot, self.current
+        alpha, act, dist = self._lag_alpha, self._act, self._dist != 'none'
+        q, qd, i = self._q_list, self._q_dot_list, self._current_list
         for s in range(self._m):
-            i = i + self._lag_alpha * (i_cmd - i) if self._lag_alpha < 1.0 else i_cmd
+            i = [ij + alpha * (cj - ij) for ij, cj in zip(i, i_cmd)] if alpha < 1.0 else i_cmd
             t = self.t + s * dt
             M, h = self._terms(q, qd)
-            th = np.tanh(qd / self._vc)
-            F = self._Bv * qd + self._Fc * th
-            D = self._Bv + (self._Fc / self._vc) * (1.0 - th * th)
-            A = M + np.diag(self._Jr + dt * D)
-            with np.errstate(over='ignore', invalid='ignore'):   # checked just below
-                rhs = self._GKt * i - F - h
-                if self.params.disturbance_type != 'none':
-                    rhs = rhs + self._disturbance(t, noise)
-                qdd = solve_spd(A, rhs)
-            if not np.isfinite(qdd).all():
+            # A = M + diag(d), d = G^2 Jm + dt D;  b = G Kt i - F - h (+ tau_dist), where
+            # F = (B + G^2 Bm) q_dot + Fc tanh(q_dot / v_c) and D = dF/dq_dot (linearly implicit).
+            d, b = [], []
+            for (GKt, Bv, Fc, vc, Fc_vc, Jr), v, ij, hj in zip(act, qd, i, h):
+                th = math.tanh(v / vc)
+                d.append(Jr + dt * (Bv + Fc_vc * (1.0 - th * th)))
+                b.append(GKt * ij - (Bv * v + Fc * th) - hj)
+            tau_dist = self._disturbance(t, noise) if dist else None
+            if tau_dist is not None:
+                b = [bj + wj for bj, wj in zip(b, tau_dist)]
+            qdd = _solve_shifted(M, d, b)
+            if not _finite(qdd):
                 raise PlantDivergedError(
                     f'plant diverged at t = {t:.6f} s (k = {self.k}): non-finite acceleration '
-                    f'{qdd.tolist()} from q = {q.tolist()}, q_dot = {qd.tolist()}, '
-                    f'current = {i.tolist()}; '
+                    f'{qdd} from q = {q}, q_dot = {qd}, current = {i}; '
                     f'check the actuator table, the URDF inertias and the command')
-            tau = M @ qdd + h
-            pb.setJointMotorControlArray(body, jidx, pb.TORQUE_CONTROL, forces=tau.tolist(),
+            tau = _mat_vec_add(M, qdd, h)         # PyBullet's integrator turns this into qdd
+            pb.setJointMotorControlArray(body, jidx, pb.TORQUE_CONTROL, forces=tau,
                                          physicsClientId=c)
             pb.stepSimulation(physicsClientId=c)
             states = pb.getJointStates(body, jidx, physicsClientId=c)
-            q = np.array([st[0] for st in states])
-            qd = np.array([st[1] for st in states])
-            if not (np.isfinite(q).all() and np.isfinite(qd).all()):
+            q = [st[0] for st in states]
+            qd = [st[1] for st in states]
+            if not (_finite(q) and _finite(qd)):
                 raise PlantDivergedError(
-                    f'plant diverged at t = {t + dt:.6f} s (k = {self.k}): q = {q.tolist()}, '
-                    f'q_dot = {qd.tolist()}; check the actuator table, the URDF and the command')
-            self.q_ddot = qdd
-        self.q, self.q_dot = q, qd
-        self.current = i if i is not i_cmd else i_cmd.copy()
-        self.tau_joint = self._GKt * self.current
+                    f'plant diverged at t = {t + dt:.6f} s (k = {self.k}): q = {q}, '
+                    f'q_dot = {qd}; check the actuator table, the URDF and the command')
+            self._q_ddot_list, self._q_ddot_array = qdd, None
+        self._set_state(q, qd, i, [g * ij for g, ij in zip(self._GKt, i)])
         self.k += 1
         self.t = self.k * self._period_ns * 1e-9
         self._y_prev = self._y

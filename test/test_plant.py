@@ -11,7 +11,8 @@ import pytest
 import yaml
 
 from sim_driver import dh
-from sim_driver.plant import DEFAULT_URDF, ArmPlant, PlantParams
+from sim_driver.plant import (DEFAULT_URDF, ArmPlant, PlantParams, _mat_vec_add, _solve_shifted,
+                              solve_spd)
 from tsmc_ros.config import config_path
 from tsmc_ros.errors import ParameterError, PlantDivergedError
 
@@ -308,6 +309,79 @@ def test_another_urdf_with_its_own_joint_order(tmp_path: Path) -> None:
     with ArmPlant(p) as plant:
         _, h = plant.rigid_body_terms(np.zeros(3), np.zeros(3))
         np.testing.assert_allclose(h, [1.5 * G_ACC * 0.12, G_ACC * 0.888, 0.0], atol=1e-12)
+
+
+def test_scalar_solve_and_product_match_numpy() -> None:
+    """The Python-float cofactor solve (n = 3) and M x + h equal numpy on random SPD matrices."""
+    rng = np.random.default_rng(11)
+    for n in (3, 3, 3, 2, 4):
+        for _ in range(200):
+            L = rng.normal(size=(n, n))
+            M = L @ L.T * 10.0 ** rng.uniform(-3, 1)         # SPD, cond up to ~1e4
+            d = rng.uniform(0.0, 2.0, n)
+            b = rng.normal(size=n) * 10.0 ** rng.uniform(-2, 3)
+            A = M + np.diag(d)
+            expected = np.linalg.solve(A, b)
+            x = _solve_shifted(M.tolist(), d.tolist(), b.tolist())
+            assert isinstance(x, list) and len(x) == n
+            tol = 1e-14 * np.linalg.cond(A) * np.max(np.abs(expected))
+            np.testing.assert_allclose(x, expected, rtol=0, atol=tol)
+            np.testing.assert_allclose(solve_spd(A, b), expected, rtol=0, atol=tol)
+            h = rng.normal(size=n)
+            np.testing.assert_allclose(_mat_vec_add(M.tolist(), x, h.tolist()), M @ x + h,
+                                       rtol=0, atol=1e-14 * (np.abs(M) @ np.abs(x) + np.abs(h)).max())
+    # Singular (or NaN) systems give NaNs, which step() reports as a divergence.
+    for n in (3, 2):
+        assert all(math.isnan(v) for v in _solve_shifted(np.ones((n, n)).tolist(), [0.0] * n, [1.0] * n))
+
+
+@pytest.mark.parametrize('permuted', [False, True])
+def test_step_matches_a_numpy_actuator_solve(tmp_path: Path, permuted: bool) -> None:
+    """Friction on, velocities at the tanh knee, a step disturbance and a clamped command: the
+    acceleration equals (M + G^2 Jm + dt D)^-1 (G Kt sat(u) + tau_dist - F - h) done in numpy."""
+    kw: dict = dict(disturbance_type='step', disturbance_amplitude=[0.2, -0.4, 0.1])
+    if permuted:
+        text = DEFAULT_URDF.read_text().replace('joint1', 'waist').replace('joint3', 'elbow')
+        path = tmp_path / 'renamed.urdf'
+        path.write_text(text)
+        kw.update(urdf=str(path), joint_names=['elbow', 'joint2', 'waist'])
+    q0, qd0 = np.array([0.3, 0.9, -1.2]), np.array([4e-4, -0.3, 2e-3])   # inside the limits
+    u = np.array([1.5, 7.0, -0.4])
+    with make(**kw) as plant:
+        plant.reset(q0, qd0)
+        M, h = plant.rigid_body_terms(q0, qd0)
+        plant.step(u)
+        dt, vc, Bv, Fc = 1e-3, 1e-3, 0.3 + G * G * 5.2e-6, G * 0.01
+        th = np.tanh(qd0 / vc)
+        D = Bv + Fc / vc * (1.0 - th * th)
+        A = M + np.diag(G * G * JM + dt * D)
+        i = np.clip(u, -5.0, 5.0)
+        expected = np.linalg.solve(A, GKT * i + np.array([0.2, -0.4, 0.1]) - (Bv * qd0 + Fc * th) - h)
+        np.testing.assert_allclose(plant.q_ddot, expected, rtol=0, atol=1e-12 * np.abs(expected).max())
+        np.testing.assert_allclose(plant.q_dot, qd0 + dt * expected, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(plant.current, i)
+        assert plant.saturation_count == 1
+
+
+def test_state_attributes_are_float_arrays() -> None:
+    """q, q_dot, q_ddot, current, tau_joint: (n,) float64 arrays, one object per sample;
+    measure() a new array per call (the caller may keep or modify it)."""
+    names = ('q', 'q_dot', 'q_ddot', 'current', 'tau_joint')
+    with make() as plant:
+        for k in range(3):
+            before = {nm: getattr(plant, nm) for nm in names}
+            for nm, a in before.items():
+                assert isinstance(a, np.ndarray) and a.shape == (3,) and a.dtype == np.float64, nm
+                assert getattr(plant, nm) is a
+            y = plant.measure()
+            assert isinstance(y, np.ndarray) and y.shape == (3,) and y.dtype == np.float64
+            y[:] = 99.0
+            assert not np.array_equal(plant.measure(), y)
+            assert plant.measured_velocity().shape == (3,)
+            plant.step(np.array([0.5, 1.5, 0.2]) if k % 2 else [0.5, 1.5, 0.2])
+            for nm in names:
+                assert getattr(plant, nm) is not before[nm], nm
+        np.testing.assert_array_equal(plant.tau_joint, GKT * plant.current)
 
 
 def test_plant_module_is_pure() -> None:
