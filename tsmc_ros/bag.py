@@ -35,7 +35,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from tsmc_ros.errors import BagError
+from tsmc_ros import cdr
+from tsmc_ros.errors import BagError, MessageError
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 PROFILE = 'ros2'
@@ -428,47 +429,14 @@ class JointStateSeries:
         return int(self.stamp_ns.shape[0])
 
 
-def _align(off: int, n: int) -> int:
-    # CDR aligns relative to the end of the 4-byte encapsulation header
-    return off + (-(off - 4)) % n
-
-
 def _layout(buf: bytes) -> tuple[str, str, list[str], list[tuple[int, int]]]:
     """Byte order, frame_id, names and (offset, count) of position, velocity, effort of one CDR
     JointState; BagError if malformed."""
     try:
-        if len(buf) < 4 or buf[0] != 0 or buf[1] not in (0, 1):
-            raise BagError('not a plain CDR buffer')
-        e = '<' if buf[1] == 1 else '>'
-        off = 12
-        (ln,) = struct.unpack_from(e + 'I', buf, off)
-        off += 4
-        frame = buf[off:off + ln - 1].decode() if ln else ''
-        off += ln
-        off = _align(off, 4)
-        (cnt,) = struct.unpack_from(e + 'I', buf, off)
-        off += 4
-        names = []
-        for _ in range(cnt):
-            off = _align(off, 4)
-            (ln,) = struct.unpack_from(e + 'I', buf, off)
-            off += 4
-            names.append(buf[off:off + ln - 1].decode())
-            off += ln
-        fields = []
-        for _ in range(3):
-            off = _align(off, 4)
-            (cnt,) = struct.unpack_from(e + 'I', buf, off)
-            off += 4
-            if cnt:
-                off = _align(off, 8)
-            if off + 8 * cnt > len(buf):
-                raise BagError('array runs past the end of the buffer')
-            fields.append((off, cnt))
-            off += 8 * cnt
-    except (struct.error, UnicodeDecodeError, ValueError) as exc:
+        lay = cdr.layout(buf)
+    except MessageError as exc:
         raise BagError(f'malformed JointState CDR: {exc}') from exc
-    return e, frame, names, fields
+    return lay.endian, lay.frame_id, list(lay.names), list(lay.fields)
 
 
 def decode_joint_state(data: bytes | memoryview) -> tuple[int, str, list[str], np.ndarray,
@@ -478,54 +446,18 @@ def decode_joint_state(data: bytes | memoryview) -> tuple[int, str, list[str], n
     Returns ``(stamp_ns, frame_id, names, position, velocity, effort)``; arrays float64 (k,).
     Raises :class:`BagError` on a malformed buffer.
     """
-    buf = bytes(data)
-    e, frame, names, fields = _layout(buf)
-    sec, nsec = struct.unpack_from(e + 'iI', buf, 4)
-    pos, vel, eff = (np.frombuffer(buf, dtype=e + 'f8', count=cnt, offset=off).astype(np.float64)
-                     for off, cnt in fields)
-    return sec * 10**9 + nsec, frame, names, pos, vel, eff
+    try:
+        m = cdr.decode_joint_state(data)
+    except MessageError as exc:
+        raise BagError(f'malformed JointState CDR: {exc}') from exc
+    return (m.stamp_ns, m.frame_id, list(m.names), np.array(m.position, dtype=np.float64),
+            np.array(m.velocity, dtype=np.float64), np.array(m.effort, dtype=np.float64))
 
 
-def encode_joint_state(stamp_ns: int, names: Sequence[str], position: Sequence[float] = (),
-                       velocity: Sequence[float] = (), effort: Sequence[float] = (),
-                       frame_id: str = '') -> bytes:
-    """Little-endian plain CDR of a ``sensor_msgs/msg/JointState``, byte-identical to what
-    Fast DDS puts on the wire (used for synthetic bags; note that rclpy's in-process
-    ``serialize_message`` appends padding bytes that ``rosbags`` rejects)."""
-    out = bytearray(b'\x00\x01\x00\x00')
-    sec, nsec = divmod(int(stamp_ns), 10**9)
-
-    def pad(n: int) -> None:
-        out.extend(b'\x00' * ((-(len(out) - 4)) % n))
-
-    def string(s: str) -> None:
-        pad(4)
-        b = s.encode() + b'\x00'
-        out.extend(struct.pack('<I', len(b)))
-        out.extend(b)
-
-    out.extend(struct.pack('<iI', sec, nsec))
-    string(frame_id)
-    pad(4)
-    out.extend(struct.pack('<I', len(names)))
-    for n in names:
-        string(n)
-    for arr in (position, velocity, effort):
-        a = np.asarray(arr, dtype='<f8').ravel()
-        pad(4)
-        out.extend(struct.pack('<I', a.shape[0]))
-        if a.shape[0]:
-            pad(8)
-            out.extend(a.tobytes())
-    return bytes(out)
-
-
-def header_stamp_ns(data: bytes | memoryview) -> int:
-    """Stamp (ns) of a CDR message starting with ``std_msgs/Header`` or a ``builtin_interfaces/
-    Time`` (rosgraph_msgs/Clock): the first int32 sec, uint32 nanosec after the CDR header."""
-    e = '<' if data[1] == 1 else '>'
-    sec, nsec = struct.unpack_from(e + 'iI', data, 4)
-    return sec * 10**9 + nsec
+#: Little-endian plain CDR of a JointState, byte-identical to Fast DDS's (for synthetic bags;
+#: rclpy's in-process ``serialize_message`` appends padding bytes that ``rosbags`` rejects).
+encode_joint_state = cdr.encode_joint_state
+header_stamp_ns = cdr.header_stamp_ns
 
 
 # --------------------------------------------------------------------------------------------

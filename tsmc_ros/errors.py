@@ -21,6 +21,10 @@ class PlantDivergedError(TsmcError, RuntimeError):
     """The simulated plant produced a non-finite state."""
 
 
+class MessageError(TsmcError, ValueError):
+    """A serialized message could not be decoded (truncated, garbled, not plain CDR)."""
+
+
 class BagError(TsmcError):
     """A bag could not be written or read (missing, empty, truncated, foreign)."""
 
