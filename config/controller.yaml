@@ -19,3 +19,5 @@ tsmc_controller:
     period: 0.001                   # s, nominal sample period (velocity filter, weight update);
                                     # must equal the driver's period
     diagnostics_period: 1.0         # s, /diagnostics publication period (steady clock)
+    sched_priority: 0               # 1-99: run the process in SCHED_FIFO at this priority
+                                    # (needs root or CAP_SYS_NICE); 0 = normal scheduling

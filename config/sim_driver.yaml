@@ -18,6 +18,8 @@ sim_driver:
     deadline: 0.8               # realtime: command deadline as a fraction of the period
     publish_velocity: false     # fill /joint_states velocity with (y_k - y_k-1) / T
     diagnostics_period: 1.0     # wall s between /diagnostics messages
+    sched_priority: 0           # 1-99: run the process in SCHED_FIFO at this priority (needs
+                                # root or CAP_SYS_NICE; fewer realtime misses); 0 = normal
     # --- plant: arm ------------------------------------------------------------------------
     urdf: ''                    # '' = shipped sim_driver/urdf/tsmc_arm.urdf
     joint_names: [joint1, joint2, joint3]

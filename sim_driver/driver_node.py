@@ -16,7 +16,8 @@ current); wait for the ``/armature_current_cmd`` stamped t_k; apply it over [t_k
 * Watchdog, in sim time: when the last valid command is ``watchdog_timeout`` old, current = 0.
 
 The loop is a plain ``while`` around ``executor.spin_once`` (no timers: they lose ticks under
-load here) with pre-allocated messages and no per-step parameter lookups or logging.
+load here). Messages go out and come in as CDR bytes through :mod:`tsmc_ros.cdr` (no rclpy
+message objects per sample), with no per-step parameter lookups or logging.
 """
 from __future__ import annotations
 
@@ -25,7 +26,6 @@ import math
 import signal
 import sys
 import time
-from array import array
 from dataclasses import dataclass
 from typing import Any
 
@@ -44,13 +44,15 @@ from std_srvs.srv import SetBool, Trigger
 
 from sim_driver.plant import DRIVER_KEYS, ArmPlant, PlantParams
 from tsmc_ros import topics
+from tsmc_ros.cdr import JointStateDecoder, JointStateEncoder, encode_clock
 from tsmc_ros.config import config_path, load_params
-from tsmc_ros.errors import ParameterError, PlantDivergedError, TsmcError
-from tsmc_ros.node_cli import parse_node_args
+from tsmc_ros.errors import MessageError, ParameterError, PlantDivergedError, TsmcError
+from tsmc_ros.node_cli import parse_node_args, set_realtime_priority
 
 MODES = ('lockstep', 'realtime')
 SPIN_OVERHEAD_S = 100e-6   # spin_once(timeout) overshoots by ~0.1 ms here: aim that much early
 LINGER_S = 0.3             # after the last sample: let reliable writers deliver before exiting
+_IDENTITY = np.arange(0)  # permutation cache entry: the command lists the joints in driver order
 
 
 @dataclass(frozen=True)
@@ -69,6 +71,7 @@ class DriverParams:
     deadline: float = 0.8            # realtime: fraction of T for the command to arrive
     publish_velocity: bool = False
     diagnostics_period: float = 1.0  # wall s
+    sched_priority: int = 0          # SCHED_FIFO priority 1-99 of the process; 0 = normal
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -84,6 +87,9 @@ class DriverParams:
         if self.lockstep_retries < 0 or self.wait_for_subscribers < 0:
             raise ParameterError('lockstep_retries and wait_for_subscribers must be >= 0, got '
                                  f'{self.lockstep_retries}, {self.wait_for_subscribers}')
+        if not 0 <= self.sched_priority <= 99:
+            raise ParameterError(f'sched_priority must be 0 (normal scheduling) or a SCHED_FIFO '
+                                 f'priority 1-99, got {self.sched_priority}')
         if not 0.0 < self.deadline <= 1.0:
             raise ParameterError(f'deadline must be in (0, 1] (fraction of the period), '
                                  f'got {self.deadline}')
@@ -158,18 +164,18 @@ class SimDriver(Node):
         self._pub_js = self.create_publisher(JointState, topics.JOINT_STATES, qos)
         self._pub_gt = self.create_publisher(JointState, topics.GROUND_TRUTH, qos)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        # raw=True: the callback gets the CDR bytes (tsmc_ros.cdr decodes them several times
+        # faster than rclpy builds a message object).
         self._sub_cmd = self.create_subscription(JointState, topics.CURRENT_CMD,
-                                                 self._on_command, qos)
+                                                 self._on_command, qos, raw=True)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/pause', self._on_pause)
 
-        # Pre-allocated messages, re-published unchanged when a sample is repeated.
-        self._clock_msg = Clock()
-        self._js = JointState()
-        self._js.name = list(names)
-        self._js.header.frame_id = ''
-        self._gt = JointState()
-        self._gt.name = list(names)
+        # Serialized messages (tsmc_ros.cdr), re-published unchanged when a sample is repeated.
+        self._enc_js = JointStateEncoder(names, (n, n if self.dp.publish_velocity else 0, n))
+        self._enc_gt = JointStateEncoder(names, (n, n, n))
+        self._dec_cmd = JointStateDecoder()
+        self._clock_raw = self._js_raw = self._gt_raw = b''
 
         # Command state (written by the subscription callback).
         self._await_ns = -1
@@ -188,6 +194,7 @@ class SimDriver(Node):
         self.counts = {k: 0 for k in (
             'steps', 'deadline_misses', 'late_commands', 'stale_commands', 'republished',
             'watchdog_trips', 'rejected_non_finite', 'rejected_names', 'rejected_length',
+            'rejected_malformed',
             'overruns', 'skipped_samples', 'reanchors', 'lockstep_timeouts', 'resets')}
         self._clamps_before_reset = 0
         self._diverged = ''
@@ -207,15 +214,20 @@ class SimDriver(Node):
             f'urdf {self.pp.urdf_path}')
 
     # -- callbacks ------------------------------------------------------------------------------
-    def _on_command(self, msg: JointState) -> None:
-        names = msg.name
-        key = tuple(names)
+    def _on_command(self, raw: bytes) -> None:
+        try:
+            msg = self._dec_cmd.decode(raw)
+        except MessageError:
+            self.counts['rejected_malformed'] += 1
+            return
+        names = key = msg.names
         perm = self._perm_cache.get(key)
         if perm is None:
             if len(names) != self._n or set(names) != self._names:
                 self.counts['rejected_names'] += 1
                 return
-            perm = np.array([self._index[nm] for nm in names])
+            idx = [self._index[nm] for nm in names]
+            perm = np.array(idx) if idx != sorted(idx) else _IDENTITY
             if len(self._perm_cache) < 64:
                 self._perm_cache[key] = perm
         eff = msg.effort
@@ -223,13 +235,15 @@ class SimDriver(Node):
         if len(eff) != n or len(msg.position) not in (0, n) or len(msg.velocity) not in (0, n):
             self.counts['rejected_length'] += 1
             return
-        u = np.empty(n)
-        u[perm] = eff
-        if not np.isfinite(u).all():
+        if not all(map(math.isfinite, eff)):
             self.counts['rejected_non_finite'] += 1
             return
-        st = msg.header.stamp
-        stamp_ns = st.sec * 1_000_000_000 + st.nanosec
+        if perm is _IDENTITY:
+            u = np.array(eff)
+        else:
+            u = np.empty(n)
+            u[perm] = eff
+        stamp_ns = msg.stamp_ns
         if stamp_ns == self._await_ns:
             if not self._cmd_ready:
                 self._cmd = u
@@ -264,29 +278,23 @@ class SimDriver(Node):
     def _publish_sample(self) -> None:
         plant = self.plant
         stamp_ns = self._epoch_ns + plant.k * self._period_ns
-        sec, nsec = divmod(stamp_ns, 1_000_000_000)
         self._await_ns = stamp_ns
         self._cmd_ready = False
-        js, gt = self._js, self._gt
-        self._clock_msg.clock.sec = sec
-        self._clock_msg.clock.nanosec = nsec
-        js.header.stamp.sec = gt.header.stamp.sec = sec
-        js.header.stamp.nanosec = gt.header.stamp.nanosec = nsec
-        js.position = array('d', plant.measure().tobytes())
-        js.effort = array('d', plant.tau_joint.tobytes())
-        if self.dp.publish_velocity:
-            js.velocity = array('d', plant.measured_velocity().tobytes())
-        gt.position = array('d', plant.q.tobytes())
-        gt.velocity = array('d', plant.q_dot.tobytes())
-        gt.effort = array('d', plant.current.tobytes())
-        self._republish()
+        vel = plant.measured_velocity().tolist() if self.dp.publish_velocity else ()
+        self._js_raw = self._enc_js.encode(stamp_ns, plant.measure().tolist(), vel,
+                                           plant.tau_joint.tolist())
+        # /joint_states goes out first: the controller starts on it while the rest is built.
+        self._pub_js.publish(self._js_raw)
+        self._clock_raw = encode_clock(stamp_ns)
+        self._pub_clock.publish(self._clock_raw)
+        self._gt_raw = self._enc_gt.encode(stamp_ns, plant.q.tolist(), plant.q_dot.tolist(),
+                                           plant.current.tolist())
+        self._pub_gt.publish(self._gt_raw)
 
     def _republish(self) -> None:
-        # /joint_states first: the controller starts on it while /clock and the ground truth
-        # go out (the command deadline counts from here).
-        self._pub_js.publish(self._js)
-        self._pub_clock.publish(self._clock_msg)
-        self._pub_gt.publish(self._gt)
+        self._pub_js.publish(self._js_raw)
+        self._pub_clock.publish(self._clock_raw)
+        self._pub_gt.publish(self._gt_raw)
 
     def diagnostics(self) -> dict[str, Any]:
         """Current counters and loop statistics (what /diagnostics carries)."""
@@ -311,7 +319,7 @@ class SimDriver(Node):
         }
         d.update(self.counts)
         d['rejected'] = (self.counts['rejected_non_finite'] + self.counts['rejected_names']
-                         + self.counts['rejected_length'])
+                         + self.counts['rejected_length'] + self.counts['rejected_malformed'])
         self._jit_n = self._jit_sum = self._jit_sq = self._jit_max = 0
         self._lat_n = self._lat_sum = self._lat_max = 0
         return d
@@ -555,6 +563,7 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(sig, node.request_stop)
         ex = EventsExecutor(context=node.context)
         ex.add_node(node)
+        node.get_logger().info(set_realtime_priority(node.dp.sched_priority))
         return node.run(ex)
     finally:
         if ex is not None:

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from conftest import tsmc_cmd
-from tsmc_ros import bag, topics
+from tsmc_ros import bag, cdr, topics
 
 MS = 1_000_000
 J = list(topics.JOINT_NAMES)
@@ -234,7 +234,7 @@ def test_malformed_commands_and_a_flood_are_rejected_counted_and_change_nothing(
         return m
 
     # sample index -> malformed commands sent before the valid answer; expected counter
-    bad: dict[int, tuple[str, Callable[[int], JointState]]] = {
+    bad: dict[int, tuple[str, Callable[[int], JointState | bytes]]] = {
         10: ('rejected_non_finite', lambda s: cmd(J, [NAN, 0.0, 0.0], s)),
         11: ('rejected_non_finite', lambda s: cmd(J, [0.0, INF, 0.0], s)),
         12: ('rejected_non_finite', lambda s: cmd(J, [0.0, 0.0, -INF], s)),
@@ -245,6 +245,11 @@ def test_malformed_commands_and_a_flood_are_rejected_counted_and_change_nothing(
         17: ('rejected_length', lambda s: cmd(J, [1.0, 1.0], s)),
         18: ('rejected_length', lambda s: cmd(J, [1.0] * 4, s)),
         19: ('rejected_length', lambda s: cmd(J, [1.0] * 3, s, position=[0.0, 0.0])),
+        # serialized garbage published as raw bytes (the driver decodes CDR itself)
+        20: ('rejected_malformed', lambda s: b'\x00\x01\x00\x00' + bytes(5)),
+        21: ('rejected_malformed',
+             lambda s: cdr.encode_joint_state(s, J, [], [], [1.0] * 3)[:-4]),
+        22: ('rejected_malformed', lambda s: b'\x42' * 64),
         30: ('stale_commands', lambda s: cmd(J, [4.0, 4.0, 4.0], s - 5 * MS)),
         31: ('stale_commands', lambda s: cmd(J, [4.0, 4.0, 4.0], s + 7 * MS)),
     }
@@ -279,9 +284,9 @@ def test_malformed_commands_and_a_flood_are_rejected_counted_and_change_nothing(
     expect: dict[str, int] = {}
     for key, _ in bad.values():
         expect[key] = expect.get(key, 0) + 1
-    for key in ('rejected_non_finite', 'rejected_names', 'rejected_length'):
+    for key in ('rejected_non_finite', 'rejected_names', 'rejected_length', 'rejected_malformed'):
         assert int(d[key]) == expect[key], (key, d)
-    assert int(d['rejected']) == 10
+    assert int(d['rejected']) == 13
     # every stale command counted: the two malformed ones and the whole flood (plus answers to
     # re-published samples, if the driver had to re-publish one)
     assert int(d['stale_commands']) == 2 + flood_sent + int(d['republished']), d
@@ -307,11 +312,13 @@ BAD_PARAMETERS: list[tuple[str, list[str], str]] = [
     ('sim-driver', ['current_limit:=[5.0, -5.0, 5.0]'], 'current_limit'),
     ('sim-driver', ['torque_constant:=[0.06, 0.06]'], 'torque_constant'),
     ('sim-driver', ['physics_dt:=0.0003'], 'physics_dt'),
+    ('sim-driver', ['sched_priority:=150'], 'sched_priority'),
     ('controller', ['controller_type:=mpc'], 'controller_type'),
     ('controller', ['state_timeout:=0.0'], 'state_timeout'),
     ('controller', ['period:=-0.001'], 'period'),
     ('controller', ['state_timeout:=abc'], 'state_timeout'),
     ('controller', ['gains.K:=[0.4, 0.4]'], 'gains.K'),
+    ('controller', ['sched_priority:=-3'], 'sched_priority'),
     ('recorder', ["metadata_json:='not json'"], 'metadata_json'),
     ('recorder', ['metadata_json:={broken'], 'metadata_json'),      # not even YAML: rcl refuses
     ('controller', ['gains.K:=[0.4'], 'gains.K'),                   # idem, in another node

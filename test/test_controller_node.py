@@ -442,3 +442,30 @@ def test_topic_reference_with_sim_time(rig_factory: Callable[..., Rig]) -> None:
     rig.spin(0.1)
     rig.no_answer(120 * MS, measured(120), wait=0.1)
     rig.wait_counter('stale_samples', 1)
+
+
+def test_undecodable_states_are_counted_and_answered_by_nothing(
+        rig_factory: Callable[..., Rig]) -> None:
+    # The controller takes /joint_states as CDR bytes and decodes them itself: garbage on the
+    # topic is counted and logged once, and the loop goes on as if it had not been sent.
+    from tsmc_ros import cdr
+
+    rig = rig_factory('controller_type:=tsmc')
+    loop = make_control_loop('tsmc', default_params('tsmc'), joint_count=3, period=1e-3)
+    mgr = ReferenceManager(3, 'paper')
+
+    def expected(k: int) -> np.ndarray:
+        sp = mgr.sample(k * MS, measured(k))
+        return loop.step(k * MS, measured(k), Reference(sp.q_d, sp.q_d_dot, sp.q_d_ddot)).u
+
+    good = cdr.encode_joint_state(5 * MS, J, measured(5).tolist())
+    for k in range(10):
+        np.testing.assert_array_equal(rig.step(k * MS, measured(k)), expected(k))
+        if k == 4:
+            for raw in (b'\x00\x01\x00\x00' + bytes(5), good[:-4], b'\x42' * 64, good[:20]):
+                n0 = len(rig.cmds)
+                rig.state_pub.publish(raw)
+                rig.spin(0.05)
+                assert len(rig.cmds) == n0
+            rig.wait_counter('malformed_states', 4)
+    assert rig.log.read_text().count('undecodable /joint_states') == 1

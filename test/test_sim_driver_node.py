@@ -2,6 +2,7 @@
 process is the controller. DDS on loopback, one domain per test (conftest)."""
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import time
@@ -320,10 +321,16 @@ def test_pause_reset_and_sigint(ros_context: Any, ros_env: dict[str, str]) -> No
 
 def test_realtime_without_controller_and_sigterm(ros_context: Any, ros_env: dict[str, str]) -> None:
     c = Controller(ros_context, lambda k: [])
-    proc = driver(ros_env, 'mode:=realtime', 'wait_for_subscribers:=0', 'publish_velocity:=true')
+    proc = driver(ros_env, 'mode:=realtime', 'wait_for_subscribers:=0', 'publish_velocity:=true',
+                  'sched_priority:=5')
     try:
         c.spin_for(30.0, lambda: len(c.js) >= 200)
         assert len(c.js) >= 200
+        # sched_priority: every thread in SCHED_FIFO 5 where permitted (root, CAP_SYS_NICE),
+        # else normal scheduling; the policy read back from the kernel must match the log.
+        tids = [int(t) for t in os.listdir(f'/proc/{proc.pid}/task')]
+        policies = {os.sched_getscheduler(t) for t in tids}
+        prios = {os.sched_getparam(t).sched_priority for t in tids}
         proc.send_signal(signal.SIGTERM)
         out = c.run(proc, timeout=20.0)
     finally:
@@ -331,6 +338,10 @@ def test_realtime_without_controller_and_sigterm(ros_context: Any, ros_env: dict
             proc.kill()
         c.close()
     assert proc.returncode == 0, out
+    if 'SCHED_FIFO priority 5 for' in out:
+        assert policies == {os.SCHED_FIFO} and prios == {5} and len(tids) >= 4, (policies, prios)
+    else:
+        assert 'sched_priority 5 not applied' in out and os.SCHED_FIFO not in policies, out
     last = c.js[max(c.js)]
     assert len(last.velocity) == 3
     assert all(list(m.effort) == [0.0, 0.0, 0.0] for m in c.gt.values())  # never a command: 0 A

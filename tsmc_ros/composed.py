@@ -22,6 +22,7 @@ from rclpy.signals import SignalHandlerOptions
 from sim_driver.driver_node import SimDriver
 from tsmc_ros.controller_node import ControllerNode
 from tsmc_ros.errors import TsmcError
+from tsmc_ros.node_cli import set_realtime_priority
 
 USAGE = ('usage: tsmc composed [--controller-args ARGS ...] [--driver-args ARGS ...]\n'
          '  ARGS are ROS arguments for that node (--ros-args -p name:=value --params-file F)')
@@ -66,6 +67,9 @@ def main(argv: list[str] | None = None) -> int:
         ex = EventsExecutor(context=driver.context)
         ex.add_node(ctrl)
         ex.add_node(driver)
+        # One process: the higher of the two nodes' sched_priority applies to both.
+        driver.get_logger().info(set_realtime_priority(max(driver.dp.sched_priority,
+                                                           ctrl.p.sched_priority)))
         return driver.run(ex)
     finally:
         if ex is not None:

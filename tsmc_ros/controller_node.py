@@ -44,13 +44,14 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from tsmc_ros import topics
+from tsmc_ros.cdr import JointStateData, JointStateDecoder, JointStateEncoder
 from tsmc_ros.config import flatten
 from tsmc_ros.core.controllers import (CONTROLLER_TYPES, ControlLoop, default_params,
                                        make_control_loop)
 from tsmc_ros.core.trajectory import (REFERENCE_MODES, ReferenceManager, TrajectoryPoint,
                                       validate_trajectory)
-from tsmc_ros.errors import ParameterError, TrajectoryError
-from tsmc_ros.node_cli import StopFlag, parse_node_args
+from tsmc_ros.errors import MessageError, ParameterError, TrajectoryError
+from tsmc_ros.node_cli import StopFlag, parse_node_args, set_realtime_priority
 
 VELOCITY_SOURCES: tuple[str, ...] = ('filter', 'message')
 # Keys that belong to the control law: an override under these prefixes that the law does not
@@ -77,6 +78,7 @@ class NodeParams:
     joint_names: tuple[str, ...]
     period: float
     diagnostics_period: float
+    sched_priority: int = 0
 
     def __post_init__(self) -> None:
         if self.controller_type not in CONTROLLER_TYPES:
@@ -92,6 +94,10 @@ class NodeParams:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise ParameterError(f'{name} = {v!r}: must be a finite number > 0 (s)')
+        if isinstance(self.sched_priority, bool) or not isinstance(self.sched_priority, int) \
+                or not 0 <= self.sched_priority <= 99:
+            raise ParameterError(f'sched_priority = {self.sched_priority!r}: 0 (normal '
+                                 'scheduling) or a SCHED_FIFO priority 1-99')
         if not self.joint_names or len(set(self.joint_names)) != len(self.joint_names) or \
                 not all(isinstance(j, str) and j for j in self.joint_names):
             raise ParameterError(f'joint_names = {list(self.joint_names)!r}: must be distinct, '
@@ -106,18 +112,13 @@ NODE_DEFAULTS: dict[str, Any] = {
     'joint_names': list(topics.JOINT_NAMES),
     'period': 1e-3,
     'diagnostics_period': 1.0,
+    'sched_priority': 0,
 }
 
 
 def stamp_to_ns(t: Time) -> int:
     """builtin_interfaces/Time -> integer ns (ARCHITECTURE.md: one conversion, integer math)."""
     return t.sec * 1_000_000_000 + t.nanosec
-
-
-def _joint_state(names: tuple[str, ...]) -> JointState:
-    msg = JointState()
-    msg.name = list(names)
-    return msg
 
 
 class ControllerNode(LifecycleNode):
@@ -165,6 +166,7 @@ class ControllerNode(LifecycleNode):
         self._counters = dict.fromkeys(
             ('samples_answered', 'duplicates_reanswered', 'older_ignored', 'stale_events',
              'stale_samples', 'nonfinite_states', 'nonfinite_outputs', 'bad_joint_names',
+             'malformed_states',
              'rejected_trajectories', 'accepted_trajectories', 'new_runs'), 0)
         self._compute_ns = np.zeros(_WINDOW, dtype=np.int64)
         self._compute_count = 0
@@ -186,10 +188,10 @@ class ControllerNode(LifecycleNode):
         self._last_ns: int | None = None        # stamp of the last processed sample
         self._last_rx: int | None = None        # perf_counter_ns when it arrived
         self._last_sample_ns: int | None = None  # stamp of the last sample received at all
-        self._cached: JointState | None = None  # command answering _last_ns
+        self._cached: bytes | None = None       # command answering _last_ns (CDR)
         self._stale = False
-        self._name_key: list[str] | None = None
-        self._perm: np.ndarray | None = None
+        self._name_key: tuple[str, ...] | None = None
+        self._perm: np.ndarray | None = None    # None: the sample lists our joints in order
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         try:
@@ -208,11 +210,16 @@ class ControllerNode(LifecycleNode):
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self._pubs = [self.cmd_pub, self.ref_pub, self.trk_pub, self.terms_pub, self.net_pub,
                       self.diag_pub]
-        # Pre-built messages: per sample only stamps and arrays change.
-        names = self.p.joint_names
-        self._msgs = {k: _joint_state(names) for k in ('cmd', 'ref', 'trk', 'terms', 'net')}
+        # Per sample the messages go out and come in as CDR bytes (tsmc_ros.cdr): several times
+        # cheaper than rclpy message objects, and the same bytes on the wire.
+        names, n = self.p.joint_names, self.n
+        self._enc_cmd = JointStateEncoder(names, (0, 0, n))
+        self._enc_full = JointStateEncoder(names, (n, n, n))
+        self._enc_net = JointStateEncoder(names, (n, n, 0))
+        self._dec_state = JointStateDecoder()
         self._subs = [
-            self.create_subscription(JointState, topics.JOINT_STATES, self._on_state, fast),
+            self.create_subscription(JointState, topics.JOINT_STATES, self._on_state, fast,
+                                     raw=True),
             self.create_subscription(JointTrajectory, topics.TRAJECTORY, self._on_trajectory,
                                      10),
         ]
@@ -263,12 +270,8 @@ class ControllerNode(LifecycleNode):
         """One zero-current command, stamped with the last sample received (if any)."""
         if not self._pubs:
             return
-        msg = _joint_state(self.p.joint_names)
-        if self._last_sample_ns is not None:
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(self._last_sample_ns,
-                                                                    1_000_000_000)
-        msg.effort = [0.0] * self.n
-        self.cmd_pub.publish(msg)
+        stamp = self._last_sample_ns if self._last_sample_ns is not None else 0
+        self.cmd_pub.publish(self._enc_cmd.encode(stamp, (), (), [0.0] * self.n))
 
     def _log_once(self, key: str, text: str) -> None:
         if key not in self._logged:
@@ -277,35 +280,42 @@ class ControllerNode(LifecycleNode):
 
     # ------------------------------------------------------------ per sample
 
-    def _positions(self, msg: JointState) -> tuple[np.ndarray, np.ndarray | None] | None:
+    def _positions(self, msg: JointStateData) -> tuple[np.ndarray, np.ndarray | None] | None:
         """q (rad) and, if used and present, q_dot (rad/s) in controller joint order."""
-        if msg.name != self._name_key:
-            names = list(msg.name)
+        if msg.names != self._name_key:
+            names = list(msg.names)
             try:
-                perm = np.array([names.index(j) for j in self.p.joint_names])
+                idx = [names.index(j) for j in self.p.joint_names]
             except ValueError:
                 self._counters['bad_joint_names'] += 1
                 self._log_once('names', f'/joint_states names {names} lack some of '
                                         f'{list(self.p.joint_names)}; samples skipped')
                 return None
-            self._name_key, self._perm = names, perm
+            perm = None if idx == list(range(len(names))) else np.array(idx)
+            self._name_key, self._perm = msg.names, perm
         perm = self._perm
-        if len(msg.position) < len(msg.name):
+        if len(msg.position) < len(msg.names):
             self._counters['bad_joint_names'] += 1
             self._log_once('poslen', 'a /joint_states sample has fewer positions than names; '
                                      'skipped')
             return None
-        q = np.asarray(msg.position, dtype=float)[perm]
+        q = np.array(msg.position) if perm is None else np.array(msg.position)[perm]
         q_dot = None
-        if self.p.velocity_source == 'message' and len(msg.velocity) == len(msg.name):
-            q_dot = np.asarray(msg.velocity, dtype=float)[perm]
+        if self.p.velocity_source == 'message' and len(msg.velocity) == len(msg.names):
+            q_dot = np.array(msg.velocity) if perm is None else np.array(msg.velocity)[perm]
         return q, q_dot
 
-    def _on_state(self, msg: JointState) -> None:
+    def _on_state(self, raw: bytes) -> None:
         t_in = time.perf_counter_ns()
         if not self._active:
             return
-        s_ns = stamp_to_ns(msg.header.stamp)
+        try:
+            msg = self._dec_state.decode(raw)
+        except MessageError as exc:
+            self._counters['malformed_states'] += 1
+            self._log_once('malformed', f'undecodable /joint_states sample ({exc}); skipped')
+            return
+        s_ns = msg.stamp_ns
         self._last_sample_ns = s_ns
         last = self._last_ns
         if last is not None:
@@ -363,29 +373,21 @@ class ControllerNode(LifecycleNode):
                            f'{s_ns * 1e-9:.6f} s; not published')
             self._cached = None
             return
-        m = self._msgs
-        stamp = msg.header.stamp
-        cmd = m['cmd']
-        cmd.header.stamp = stamp
-        cmd.effort = u.tolist()
+        cmd = self._enc_cmd.encode(s_ns, (), (), u.tolist())
         self.cmd_pub.publish(cmd)
         self._cached = cmd
         self._counters['samples_answered'] += 1
         t_cmd = time.perf_counter_ns()
-        for key, pub, a, b, c in (
-                ('ref', self.ref_pub, sp.q_d, sp.q_d_dot, sp.q_d_ddot),
-                ('trk', self.trk_pub, out.e, out.e_dot, out.S),
-                ('terms', self.terms_pub, out.nn, out.feedback, out.robust)):
-            s = m[key]
-            s.header.stamp = stamp
-            s.position, s.velocity, s.effort = a.tolist(), b.tolist(), c.tolist()
-            pub.publish(s)
-        net = m['net']
-        net.header.stamp = stamp
-        net.position = out.w_norm.tolist()
-        # sum_j phi_j(x), the same for every joint: ~0 means the Gaussians miss the inputs.
-        net.velocity = [float(out.phi.sum())] * self.n
-        self.net_pub.publish(net)
+        full = self._enc_full.encode
+        self.ref_pub.publish(full(s_ns, sp.q_d.tolist(), sp.q_d_dot.tolist(),
+                                  sp.q_d_ddot.tolist()))
+        self.trk_pub.publish(full(s_ns, out.e.tolist(), out.e_dot.tolist(), out.S.tolist()))
+        self.terms_pub.publish(full(s_ns, out.nn.tolist(), out.feedback.tolist(),
+                                    out.robust.tolist()))
+        # velocity: sum_j phi_j(x), the same for every joint: ~0 means the Gaussians miss the
+        # inputs.
+        self.net_pub.publish(self._enc_net.encode(s_ns, out.w_norm.tolist(),
+                                                  [float(out.phi.sum())] * self.n, ()))
         dt = t_cmd - t_in
         self._compute_ns[self._compute_count % _WINDOW] = dt
         self._compute_count += 1
@@ -524,6 +526,7 @@ def main(argv: list[str] | None = None) -> int:
                 return 1
         executor = rclpy.experimental.EventsExecutor()
         executor.add_node(node)
+        node.get_logger().info(set_realtime_priority(node.p.sched_priority))
         try:
             # spin_once in a loop, not spin(): EventsExecutor.spin() in rclpy 7.1.6 does not
             # return when SIGINT/SIGTERM shut the context down; spin_once raises then.
