@@ -70,36 +70,39 @@ def run(controller_type: str, duration: float, *, plant_params: PlantParams | No
     loop = make_control_loop(controller_type, controller_params or {}, joint_count=n,
                              period=period_ns * 1e-9)
     manager = ReferenceManager(n, reference)
-    names = ('y', 'q', 'q_dot', 'q_d', 'q_d_dot', 'q_d_ddot', 'e', 'e_dot', 'S', 'nn',
-             'feedback', 'robust', 'w_norm', 'u', 'current', 'tau')
-    rec = {k: np.zeros((steps, n)) for k in names}
     stamps = np.arange(steps, dtype=np.int64) * period_ns
     zero = np.zeros(n)
+    # Per sample one tuple of references to that sample's (fresh) arrays; stacked once at the
+    # end. Writing 16 numpy rows per sample cost more than the law.
+    log: list[tuple[Any, ...]] = []
     t_wall = time.perf_counter()
     with ArmPlant(pp, seed=seed) as plant:
         plant.reset()
-        for k in range(steps):
-            s_ns = int(stamps[k])
+        for k, s_ns in enumerate(stamps.tolist()):
             y = plant.measure()
-            rec['y'][k], rec['q'][k], rec['q_dot'][k] = y, plant.q, plant.q_dot
-            rec['tau'][k], rec['current'][k] = plant.tau_joint, plant.current  # as published
             sp = manager.sample(s_ns, y)
-            if sp is None:
-                u = zero
-            else:
-                out = loop.step(s_ns, y, sp)
-                u = out.u
-                rec['q_d'][k], rec['q_d_dot'][k], rec['q_d_ddot'][k] = sp.q_d, sp.q_d_dot, sp.q_d_ddot
-                for key in ('e', 'e_dot', 'S', 'nn', 'feedback', 'robust', 'w_norm'):
-                    rec[key][k] = getattr(out, key)
-            rec['u'][k] = u
+            out = None if sp is None else loop.step(s_ns, y, sp)
+            u = zero if out is None else out.u
+            # tau and current as published with sample k: over the previous period
+            log.append((y, plant.q, plant.q_dot, plant.tau_joint, plant.current, sp, out, u))
             if k + 1 < steps:
                 plant.step(u)
             if progress is not None and k % 1000 == 0:
                 progress(s_ns * 1e-9)
         sat = plant.saturation_count
-    return RunData(controller_type=controller_type, stamp_ns=stamps,
-                   wall_time=time.perf_counter() - t_wall, saturation_count=sat, **rec)
+    rec: dict[str, Array] = {}
+    for i, key in enumerate(('y', 'q', 'q_dot', 'tau', 'current')):
+        rec[key] = np.array([row[i] for row in log], dtype=float).reshape(steps, n)
+    for key in ('q_d', 'q_d_dot', 'q_d_ddot'):
+        rec[key] = np.array([zero if row[5] is None else getattr(row[5], key) for row in log],
+                            dtype=float).reshape(steps, n)
+    for key in ('e', 'e_dot', 'S', 'nn', 'feedback', 'robust', 'w_norm'):
+        rec[key] = np.array([zero if row[6] is None else getattr(row[6], key) for row in log],
+                            dtype=float).reshape(steps, n)
+    rec['u'] = np.array([row[7] for row in log], dtype=float).reshape(steps, n)
+    wall = time.perf_counter() - t_wall          # the stacking included
+    return RunData(controller_type=controller_type, stamp_ns=stamps, wall_time=wall,
+                   saturation_count=sat, **rec)
 
 
 # Topic -> (position, velocity, effort) fields of RunData, as the nodes publish them.
