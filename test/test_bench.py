@@ -14,8 +14,10 @@ from conftest import tsmc_cmd
 EXPECTED_ROWS = [
     ('1', 'lockstep, separate processes'),
     ('1', 'lockstep, separate processes: real-time factor'),
-    ('1', 'ceiling: rclpy ping-pong JointState, 2 processes'),
+    ('1', 'ceiling: rclpy ping-pong JointState as CDR bytes (as the nodes), 2 processes'),
     ('1', 'lockstep / ping-pong ceiling'),
+    ('1', 'for reference: rclpy ping-pong with message objects'),
+    ('1', 'lockstep / message-object ping-pong'),
     ('2', 'lockstep, composed (one process)'),
     ('2', 'lockstep, composed: real-time factor'),
     ('3', 'in-process backend'),
@@ -29,6 +31,8 @@ EXPECTED_ROWS = [
     ('4', 'bare loop: period jitter p99'),
     ('4', 'bare loop: miss rate'),
     ('4', 'realtime miss rate - bare miss rate'),
+    ('4', 'SCHED_FIFO: realtime miss rate - bare miss rate'),
+    ('4', 'SCHED_FIFO: recorder drops (recorder at normal priority)'),
     ('5', 'recorder: drops (all package topics, 1 kHz)'),
     ('5', 'recorder: CPU share of one core'),
     ('6', 'tsmc loop.step (filter + law + update) median'),
@@ -39,12 +43,17 @@ EXPECTED_ROWS = [
     ('7', 'metrics: JointState messages decoded per second'),
     ('7', 'metrics: wall time for the bag'),
 ]
-MEMORY = ['ping-pong: ping', 'ping-pong: pong', 'lockstep: sim_driver', 'lockstep: controller',
+MEMORY = ['ping-pong (cdr): ping', 'ping-pong (cdr): pong', 'ping-pong (msg): ping',
+          'ping-pong (msg): pong', 'lockstep: sim_driver', 'lockstep: controller',
           'composed: driver + controller', 'in-process backend', 'realtime: sim_driver',
-          'realtime: controller', 'realtime: recorder', 'metrics', 'bare deadline loop']
+          'realtime: controller', 'realtime: recorder', 'metrics', 'bare deadline loop',
+          'realtime SCHED_FIFO 20: sim_driver', 'realtime SCHED_FIFO 20: controller',
+          'bare deadline loop, SCHED_FIFO 20']
 TARGETED = {'lockstep / ping-pong ceiling', 'lockstep, composed: real-time factor',
             'in-process backend: real-time factor', 'realtime miss rate - bare miss rate',
             'recorder: drops (all package topics, 1 kHz)',
+            'SCHED_FIFO: realtime miss rate - bare miss rate',
+            'SCHED_FIFO: recorder drops (recorder at normal priority)',
             'tsmc loop.step (filter + law + update) median',
             'metrics: JointState messages decoded per second'}
 
@@ -83,7 +92,9 @@ def test_bench_quick_writes_full_table(tmp_path: Path, ros_env: dict[str, str]) 
     # Counts that are exact, not speeds: the quick realtime run writes messages; the
     # ping-pong ceiling and the loops ran (positive rates).
     assert float(rows[('5', 'recorder: messages written')][1]) > 0
-    assert float(rows[('1', 'ceiling: rclpy ping-pong JointState, 2 processes')][1]) > 0
+    assert float(rows[('1', 'ceiling: rclpy ping-pong JointState as CDR bytes (as the nodes), '
+                       '2 processes')][1]) > 0
+    assert float(rows[('1', 'for reference: rclpy ping-pong with message objects')][1]) > 0
     # every child process finished and was reaped: no result file missing, logs kept
     assert len(list((work / 'logs').glob('*.log'))) >= 12
 

@@ -66,6 +66,7 @@ class BenchConfig:
     bare_duration: float = 60.0          # wall s of the bare deadline loop
     pingpong_count: int = 10000          # round trips
     compute_samples: int = 3000          # samples timed per controller, item 6
+    fifo_priority: int = 20              # item 4 again with sched_priority (SCHED_FIFO)
     quick: bool = False
 
     @classmethod
@@ -236,11 +237,17 @@ def _joint_state() -> Any:
 
 
 def role_pong(result: Path, argv: list[str]) -> int:
-    """Answer every ping (JointState) with a pong (JointState) carrying its stamp."""
+    """Answer every ping (JointState) with a pong (JointState) carrying its stamp.
+
+    argv[0] = transport: ``msg`` (rclpy message objects) or ``cdr`` (bytes: a ``raw=True``
+    subscription decoded and a reply encoded with :mod:`tsmc_ros.cdr`, as the nodes do).
+    """
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import JointState
+
+    from tsmc_ros import cdr, topics
 
     rclpy.init(args=['tsmc bench pong'], signal_handler_options=SignalHandlerOptions.NO)
     stop = [False]
@@ -258,7 +265,17 @@ def role_pong(result: Path, argv: list[str]) -> int:
         pub.publish(reply)
         answered[0] += 1
 
-    node.create_subscription(JointState, PING, on_ping, qos)
+    dec, enc = cdr.JointStateDecoder(), cdr.JointStateEncoder(topics.JOINT_NAMES, (0, 0, 3))
+
+    def on_ping_cdr(raw: bytes) -> None:
+        m = dec.decode(raw)
+        pub.publish(enc.encode(m.stamp_ns, (), (), m.position))
+        answered[0] += 1
+
+    if argv and argv[0] == 'cdr':
+        node.create_subscription(JointState, PING, on_ping_cdr, qos, raw=True)
+    else:
+        node.create_subscription(JointState, PING, on_ping, qos)
     ex = EventsExecutor(context=node.context)
     ex.add_node(node)
     print('tsmc_bench pong: ready', flush=True)
@@ -272,13 +289,19 @@ def role_pong(result: Path, argv: list[str]) -> int:
 
 
 def role_ping(result: Path, argv: list[str]) -> int:
-    """``count`` round trips JointState -> JointState, each waited for as the driver waits."""
+    """``count`` round trips JointState -> JointState, each waited for as the driver waits.
+
+    argv: count, transport (``msg`` or ``cdr``, as :func:`role_pong`).
+    """
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import JointState
 
+    from tsmc_ros import cdr, topics
+
     count = int(argv[0])
+    use_cdr = len(argv) > 1 and argv[1] == 'cdr'
     rclpy.init(args=['tsmc bench ping'], signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('tsmc_bench_ping')
     qos = _ros_qos()
@@ -288,7 +311,15 @@ def role_ping(result: Path, argv: list[str]) -> int:
     def on_pong(msg: JointState) -> None:
         got[0] = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
-    node.create_subscription(JointState, PONG, on_pong, qos)
+    dec, enc = cdr.JointStateDecoder(), cdr.JointStateEncoder(topics.JOINT_NAMES, (3, 0, 3))
+
+    def on_pong_cdr(raw: bytes) -> None:
+        got[0] = dec.decode(raw).stamp_ns
+
+    if use_cdr:
+        node.create_subscription(JointState, PONG, on_pong_cdr, qos, raw=True)
+    else:
+        node.create_subscription(JointState, PONG, on_pong, qos)
     ex = EventsExecutor(context=node.context)
     ex.add_node(node)
     end = time.monotonic() + 30.0
@@ -302,11 +333,14 @@ def role_ping(result: Path, argv: list[str]) -> int:
     t_first = 0
     for i in range(-warmup, count):
         stamp = (i + warmup) * PERIOD_NS
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
         t0 = time.perf_counter_ns()
         if i == 0:
             t_first = t0
-        pub.publish(msg)
+        if use_cdr:
+            pub.publish(enc.encode(stamp, msg.position, (), msg.effort))
+        else:
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            pub.publish(msg)
         deadline = t0 + 1_000_000_000
         while got[0] != stamp:
             rem = (deadline - time.perf_counter_ns()) * 1e-9
@@ -365,16 +399,22 @@ def role_driver(result: Path, argv: list[str], composed: bool = False) -> int:
 def role_bare(result: Path, argv: list[str]) -> int:
     """Bare absolute-deadline loop: the driver's realtime wait (EventsExecutor.spin_once up to
     the deadline t0 + k T, aiming SPIN_OVERHEAD_S early) with no work; a wake later than
-    t0 + (k + DEADLINE) T is a miss and the sample is skipped, as in the driver."""
+    t0 + (k + DEADLINE) T is a miss and the sample is skipped, as in the driver. argv: duration
+    (s), SCHED_FIFO priority (0: normal scheduling; as the nodes' ``sched_priority``)."""
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
 
+    from tsmc_ros.node_cli import set_realtime_priority
+
     duration = float(argv[0])
+    priority = int(argv[1]) if len(argv) > 1 else 0
     rclpy.init(args=['tsmc bench bare'], signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('tsmc_bench_bare')
     ex = EventsExecutor(context=node.context)
     ex.add_node(node)
+    scheduling = set_realtime_priority(priority)
+    print(f'tsmc_bench bare: {scheduling}', flush=True)
     P, dl = PERIOD_NS, int(DEADLINE * PERIOD_NS)
     last_k = int(round(duration * 1e9 / P))
     ks = np.zeros(last_k + 1, dtype=np.int64)
@@ -399,6 +439,7 @@ def role_bare(result: Path, argv: list[str]) -> int:
     node.destroy_node()
     rclpy.shutdown()
     result.write_text(json.dumps({'samples': last_k + 1, 'misses': misses,
+                                  'scheduling': scheduling,
                                   'k': ks[:n].tolist(), 't': ts[:n].tolist()}))
     return 0
 
@@ -571,18 +612,20 @@ class Bench:
         return _load(res)
 
     # -- items 1-3 --------------------------------------------------------------------------
-    def pingpong(self, r: int) -> dict[str, Any]:
-        res_pong, res_ping = self.workdir / f'pong{r}.json', self.workdir / f'ping{r}.json'
-        pong = self.runner.role('pong', 'pong', res_pong)
+    def pingpong(self, r: int, transport: str) -> dict[str, Any]:
+        res_pong = self.workdir / f'pong_{transport}{r}.json'
+        res_ping = self.workdir / f'ping_{transport}{r}.json'
+        pong = self.runner.role('pong', 'pong', res_pong, transport)
         try:
             _wait_line(pong, 'pong: ready', 60.0)
-            ping = self.runner.role('ping', 'ping', res_ping, str(self.cfg.pingpong_count))
+            ping = self.runner.role('ping', 'ping', res_ping, str(self.cfg.pingpong_count),
+                                    transport)
             ping.wait(120.0)
             _check(ping, 'ping-pong')
         finally:
             pong.stop()
-        self._mem(ping, 'ping-pong: ping')
-        self._mem(pong, 'ping-pong: pong')
+        self._mem(ping, f'ping-pong ({transport}): ping')
+        self._mem(pong, f'ping-pong ({transport}): pong')
         return _load(res_ping)
 
     def _driver_params(self, mode: str, duration: float, subscribers: int) -> list[str]:
@@ -631,18 +674,25 @@ class Bench:
                                'tsmc', repr(self.cfg.lockstep_duration))
 
     # -- items 4, 5 -------------------------------------------------------------------------
-    def bare(self, r: int) -> dict[str, Any]:
-        d = self._one_child('bare', 'bare', r, 'bare deadline loop',
-                            self.cfg.bare_duration + 120.0, repr(self.cfg.bare_duration))
+    def bare(self, r: int, priority: int = 0) -> dict[str, Any]:
+        d = self._one_child('bare', f'bare_p{priority}_', r, 'bare deadline loop',
+                            self.cfg.bare_duration + 120.0, repr(self.cfg.bare_duration),
+                            str(priority), mem_label='bare deadline loop' if priority == 0
+                            else f'bare deadline loop, SCHED_FIFO {priority}')
         d['jitter'] = jitter_us(d['k'], d['t'])
         d['miss_rate'] = d['misses'] / d['samples']
+        d['fifo_applied'] = float('SCHED_FIFO priority' in d.get('scheduling', ''))
         return d
 
-    def realtime(self, r: int) -> dict[str, Any]:
+    def realtime(self, r: int, priority: int = 0) -> dict[str, Any]:
+        """Driver (realtime), controller and recorder; ``priority`` > 0: driver and controller
+        with ``sched_priority:=priority`` (the recorder keeps normal scheduling)."""
         from tsmc_ros.recorder import READY_TEXT
 
-        bag = self.workdir / f'realtime_bag{r}'
-        res = self.workdir / f'realtime{r}.json'
+        bag = self.workdir / f'realtime_bag_p{priority}_{r}'
+        res = self.workdir / f'realtime_p{priority}_{r}.json'
+        label = 'realtime' if priority == 0 else f'realtime SCHED_FIFO {priority}'
+        prio = ['-p', f'sched_priority:={priority}']
         rec = self.runner.start('recorder', ['recorder', '--ros-args', '-p', f'output:={bag}',
                                              '-p', 'overwrite:=true', '-p', 'run_name:=bench',
                                              '-p', 'controller_type:=tsmc'])
@@ -650,13 +700,13 @@ class Bench:
         samples: list[tuple[float, float, float, float]] = []   # wall, cpu rec, ctrl, drv
         try:
             _wait_line(rec, READY_TEXT.split('{')[0].strip(), 60.0)
-            ctrl = self.runner.start('controller', ['controller', *self._ctrl_args()])
+            ctrl = self.runner.start('controller', ['controller', *self._ctrl_args(), *prio])
             # The driver only waits for its own peers; give the recorder time to match the
             # controller's publishers too, so the first commands are recorded.
             _wait_line(ctrl, 'active: answering', 60.0)
             time.sleep(1.0)
             drv = self.runner.role('sim_driver', 'driver', res, '--', *self._driver_params(
-                'realtime', self.cfg.realtime_duration, 2))
+                'realtime', self.cfg.realtime_duration, 2), *prio)
             end = time.monotonic() + self.cfg.realtime_duration + 120.0
             while drv.alive():
                 if time.monotonic() > end:
@@ -672,10 +722,12 @@ class Bench:
                 ctrl.stop()
             rec.stop()
         _check(rec, 'recorder')
-        self._mem(drv, 'realtime: sim_driver')
-        self._mem(ctrl, 'realtime: controller')
-        self._mem(rec, 'realtime: recorder')
+        self._mem(drv, f'{label}: sim_driver')
+        self._mem(ctrl, f'{label}: controller')
+        self._mem(rec, f'{label}: recorder')
         d = self._driver_result(res)
+        d['fifo_applied'] = float('SCHED_FIFO priority' in drv.text()
+                                  and 'SCHED_FIFO priority' in ctrl.text())
         d['jitter'] = jitter_us(d['k'], d['t'])
         steps = max(d['counts'].get('steps', 0), 1)
         d['miss_rate'] = d['counts'].get('deadline_misses', 0) / steps
@@ -725,22 +777,28 @@ class Bench:
         for r in range(self.cfg.repeat):
             rep: dict[str, Any] = {}
             t0 = time.monotonic()
-            self.log(f'repetition {r + 1}/{self.cfg.repeat}: ping-pong ceiling')
-            rep['pingpong'] = self.pingpong(r)
+            self.log(f'repetition {r + 1}/{self.cfg.repeat}: ping-pong ceilings')
+            rep['pingpong'] = self.pingpong(r, 'cdr')
+            rep['pingpong_msg'] = self.pingpong(r, 'msg')
             self.log('  lockstep, separate processes')
             rep['lockstep'] = self.lockstep_separate(r)
             self.log('  lockstep, composed')
             rep['composed'] = self.composed(r)
             self.log('  in-process backend')
             rep['inprocess'] = self.inprocess(r)
-            self.log('  ping-pong ceiling (again, after the loops)')
-            rep['pingpong2'] = self.pingpong(r + 1000)
+            self.log('  ping-pong ceilings (again, after the loops)')
+            rep['pingpong2'] = self.pingpong(r + 1000, 'cdr')
+            rep['pingpong_msg2'] = self.pingpong(r + 1000, 'msg')
             self.log('  compute per sample')
             rep['compute'] = self.compute(r)
             self.log(f'  bare absolute-deadline loop, {self.cfg.bare_duration:g} s')
             rep['bare'] = self.bare(r)
             self.log(f'  realtime 1 kHz with the recorder, {self.cfg.realtime_duration:g} s')
             rep['realtime'] = self.realtime(r)
+            p = self.cfg.fifo_priority
+            self.log(f'  the same two with SCHED_FIFO priority {p}')
+            rep['bare_fifo'] = self.bare(r, p)
+            rep['realtime_fifo'] = self.realtime(r, p)
             self.log('  metrics on the realtime bag')
             rep['metrics'] = self.metrics(r, rep['realtime']['bag'])
             self.log(f'  repetition {r + 1} took {time.monotonic() - t0:.0f} s')
@@ -758,22 +816,28 @@ class Bench:
                     out.append(math.nan)
             return out
 
-        def ceiling(rep: dict[str, Any]) -> float:
+        def ceiling(rep: dict[str, Any], key: str = 'pingpong') -> float:
             # ping-pong measured before and after the loops; the better of the two
-            return max(rep['pingpong']['rate'], rep['pingpong2']['rate'])
+            return max(rep[key]['rate'], rep[key + '2']['rate'])
 
         rows = [
             Row('1', 'lockstep, separate processes', 'steps/s', col(lambda r: r['lockstep']['rate']),
                 fmt='.0f'),
             Row('1', 'lockstep, separate processes: real-time factor', 'x',
                 col(lambda r: r['lockstep']['rate'] * PERIOD_NS * 1e-9), fmt='.2f'),
-            Row('1', 'ceiling: rclpy ping-pong JointState, 2 processes', 'round trips/s',
-                col(ceiling), fmt='.0f'),
-            Row('1', 'ping-pong round trip p50', 'us',
+            Row('1', 'ceiling: rclpy ping-pong JointState as CDR bytes (as the nodes), '
+                '2 processes', 'round trips/s', col(ceiling), fmt='.0f'),
+            Row('1', 'ping-pong (CDR bytes) round trip p50', 'us',
                 col(lambda r: r['pingpong']['rtt_p50_us']), fmt='.0f'),
             Row('1', 'lockstep / ping-pong ceiling', 'ratio',
                 col(lambda r: r['lockstep']['rate'] / ceiling(r)), '>= 0.7',
                 lambda v: v >= 0.7, '.2f'),
+            Row('1', 'for reference: rclpy ping-pong with message objects', 'round trips/s',
+                col(lambda r: ceiling(r, 'pingpong_msg')), fmt='.0f'),
+            Row('1', 'ping-pong (message objects) round trip p50', 'us',
+                col(lambda r: r['pingpong_msg']['rtt_p50_us']), fmt='.0f'),
+            Row('1', 'lockstep / message-object ping-pong', 'ratio',
+                col(lambda r: r['lockstep']['rate'] / ceiling(r, 'pingpong_msg')), fmt='.2f'),
             Row('2', 'lockstep, composed (one process)', 'steps/s',
                 col(lambda r: r['composed']['rate']), fmt='.0f'),
             Row('2', 'lockstep, composed: real-time factor', 'x',
@@ -808,6 +872,22 @@ class Bench:
             Row('4', 'realtime miss rate - bare miss rate', 'pp',
                 col(lambda r: 100 * (r['realtime']['miss_rate'] - r['bare']['miss_rate'])),
                 '<= 1', lambda v: v <= 1.0, '.3f'),
+            Row('4', f'with sched_priority {self.cfg.fifo_priority} (SCHED_FIFO) for driver and '
+                'controller: realtime deadline-miss rate', '%',
+                col(lambda r: 100 * r['realtime_fifo']['miss_rate']), fmt='.3f'),
+            Row('4', 'SCHED_FIFO applied to driver, controller and bare loop (1 = yes)', '',
+                col(lambda r: min(r['realtime_fifo']['fifo_applied'],
+                                  r['bare_fifo']['fifo_applied'])), fmt='.0f'),
+            Row('4', 'SCHED_FIFO: realtime period jitter p99', 'us',
+                col(lambda r: r['realtime_fifo']['jitter']['p99']), fmt='.0f'),
+            Row('4', 'SCHED_FIFO: bare loop miss rate (same priority)', '%',
+                col(lambda r: 100 * r['bare_fifo']['miss_rate']), fmt='.3f'),
+            Row('4', 'SCHED_FIFO: realtime miss rate - bare miss rate', 'pp',
+                col(lambda r: 100 * (r['realtime_fifo']['miss_rate']
+                                     - r['bare_fifo']['miss_rate'])),
+                '<= 1', lambda v: v <= 1.0, '.3f'),
+            Row('4', 'SCHED_FIFO: recorder drops (recorder at normal priority)', 'messages',
+                col(lambda r: r['realtime_fifo']['rec_drops']), '0', lambda v: v == 0, '.0f'),
             Row('5', 'recorder: drops (all package topics, 1 kHz)', 'messages',
                 col(lambda r: r['realtime']['rec_drops']), '0', lambda v: v == 0, '.0f'),
             Row('5', 'recorder: stamp gaps it reports (= samples the driver skipped)', 'samples',
