@@ -64,6 +64,174 @@ def test_tsmc_terms_match_eq21_22_computed_independently() -> None:
                                    atol=1e-15)
 
 
+def _direct_law(kind: str, params: dict, n: int, W: np.ndarray, q: np.ndarray,
+                q_dot: np.ndarray, ref: Reference) -> dict[str, np.ndarray]:
+    """Eq. 21-22 (TSMC) or the LSMC baseline term by term, with loops, from the raw parameters."""
+    g, rbf = params['gains'], params['rbf']
+    lo, hi = np.asarray(rbf['input_min'], float), np.asarray(rbf['input_max'], float)
+    c, h = (hi + lo) / 2, (hi - lo) / 2
+    mu = (np.asarray(rbf['centres'], float).reshape(-1, 4 * n) - c) / h     # scaled centres
+    l = mu.shape[0]  # noqa: E741
+    width = np.broadcast_to(np.asarray(rbf['width'], float), (l,))
+    Gamma = np.broadcast_to(np.asarray(g['Gamma'], float), (l,))
+    e, e_dot = ref.q_d - q, ref.q_d_dot - q_dot
+    lam, dlam = np.empty(n), np.empty(n)
+    for i in range(n):
+        Lam = g['Lambda'][i]
+        if kind == 'lsmc':
+            lam[i], dlam[i] = Lam * e[i], Lam
+            continue
+        p, es = g['p'][0] / g['p'][1], g['es'][i]
+        if abs(e[i]) > es:                                  # eq. 15, outer branch
+            lam[i] = Lam * np.sign(e[i]) * abs(e[i]) ** p
+            dlam[i] = Lam * p * abs(e[i]) ** (p - 1)
+        else:                                               # boundary layer, erratum K1, K2
+            K1, K2 = Lam * (2 - p) * es ** (p - 1), Lam * (p - 1) * es ** (p - 2)
+            lam[i] = K1 * e[i] + K2 * e[i] * abs(e[i])
+            dlam[i] = K1 + 2 * K2 * abs(e[i])
+    S = e_dot + lam
+    x = np.concatenate([q, q_dot, ref.q_d_dot + lam, ref.q_d_ddot + dlam * e_dot])
+    xs = (x - c) / h
+    phi = np.array([np.exp(-np.sum((xs - mu[j]) ** 2) / (2 * width[j] ** 2)) for j in range(l)])
+    nn = np.array([sum(W[j, i] * phi[j] for j in range(l)) for i in range(n)])
+    K = np.asarray(g['K'], float)
+    if kind == 'tsmc':
+        fb, rho = K * np.sign(S) * np.abs(S) ** (g['r'][0] / g['r'][1]), g['sigma'] + g['sigma1']
+    else:
+        fb, rho = K * S, g['sigma']
+    norm = np.sqrt(np.sum(S ** 2))
+    u0 = rho * S / norm if norm > 0 else np.zeros(n)
+    T = 1e-3
+    W_next = W + T * np.array([[Gamma[j] * phi[j] * S[i] for i in range(n)] for j in range(l)])
+    return {'e': e, 'e_dot': e_dot, 'S': S, 'phi': phi, 'nn': nn, 'feedback': fb, 'robust': u0,
+            'u': nn + fb + u0, 'w_norm': np.sqrt(np.sum(W ** 2, axis=0)), 'W_next': W_next}
+
+
+def _explicit_params(kind: str, n: int, rng: np.random.Generator) -> dict:
+    """Per-input asymmetric ranges (c != 0), explicit centres, per-centre widths and Gamma."""
+    l = 7  # noqa: E741
+    lo = np.repeat([-1.5, -1.5, -3.0, -30.0], n) + rng.uniform(-0.5, 0.5, 4 * n)
+    hi = np.repeat([1.5, 1.5, 3.0, 30.0], n) + rng.uniform(-0.5, 0.5, 4 * n)
+    gains = {'K': rng.uniform(0.2, 0.6, n).tolist(), 'Lambda': rng.uniform(5, 30, n).tolist(),
+             'Gamma': rng.uniform(0.1, 0.5, l).tolist(), 'sigma': 0.004}
+    if kind == 'tsmc':
+        gains.update({'sigma1': 0.002, 'p': [5, 7], 'r': [9, 11],
+                      'es': rng.uniform(1e-3, 2e-2, n).tolist()})
+    return {'gains': gains,
+            'rbf': {'num_centres': l, 'input_min': lo.tolist(), 'input_max': hi.tolist(),
+                    'width': rng.uniform(0.5, 2.0, l).tolist(),
+                    'centres': (rng.uniform(lo, hi, (l, 4 * n)) * 0.5).reshape(-1).tolist()}}
+
+
+@pytest.mark.parametrize('kind', ['tsmc', 'lsmc'])
+@pytest.mark.parametrize('n', [2, 3])
+def test_law_matches_direct_evaluation_with_explicit_rbf(kind: str, n: int) -> None:
+    """Every output and the weight update against a loop-by-loop evaluation of the equations:
+    explicit centres, per-centre widths and Gamma, asymmetric input ranges, both manifold
+    branches (also mixed across joints), and S = 0."""
+    rng = np.random.default_rng(11 + n)
+    params = _explicit_params(kind, n, rng)
+    ctrl = make_controller(kind, params, n)
+    assert isinstance(ctrl, (TSMC, LSMC))
+    ctrl.net.W[:] = rng.normal(scale=0.5, size=ctrl.net.W.shape)
+    es = np.asarray(params['gains'].get('es', np.zeros(n)))
+    branches = set()
+    for k in range(300):
+        ref = Reference(rng.normal(scale=0.3, size=n), rng.normal(scale=0.5, size=n),
+                        rng.normal(scale=2.0, size=n))
+        q, q_dot = rng.normal(scale=0.3, size=n), rng.normal(scale=0.5, size=n)
+        inside = rng.random(n) < 0.4                        # these joints: |e| <= es
+        q = np.where(inside, ref.q_d - rng.uniform(-1, 1, n) * es, q)
+        if k == 0:                                          # S = 0: no robust term
+            q, q_dot = ref.q_d.copy(), ref.q_d_dot.copy()
+        branches.add(tuple(np.abs(ref.q_d - q) <= es))
+        W = ctrl.net.W.copy()
+        want = _direct_law(kind, params, n, W, q, q_dot, ref)
+        out = ctrl.compute(q, q_dot, ref)
+        for name in ('e', 'e_dot', 'S', 'phi', 'nn', 'feedback', 'robust', 'u', 'w_norm'):
+            got = getattr(out, name)
+            assert isinstance(got, np.ndarray) and got.dtype == np.float64, name
+            assert got.shape == want[name].shape, name
+            np.testing.assert_allclose(got, want[name], rtol=1e-12, atol=1e-14, err_msg=name)
+        if k == 0:
+            assert np.all(out.S == 0) and np.all(out.robust == 0)
+        ctrl.adapt(out, 1e-3)
+        np.testing.assert_allclose(ctrl.net.W, want['W_next'], rtol=1e-12, atol=1e-15)
+    if kind == 'tsmc':
+        assert len(branches) > 2 ** n // 2      # mixed inner/outer joints visited
+
+
+def test_outputs_are_fresh_arrays_each_sample() -> None:
+    """The laws reuse internal buffers; no output may alias them (callers keep the outputs)."""
+    rng = np.random.default_rng(5)
+    for kind in CONTROLLER_TYPES:
+        loop = make_control_loop(kind)
+        ref = rand_ref(rng)
+        outs = [loop.step(k * 1_000_000, rng.normal(scale=0.1, size=N), ref) for k in range(3)]
+        saved = [{f: np.array(getattr(o, f)) for f in ('u', 'e', 'e_dot', 'S', 'nn', 'feedback',
+                                                       'robust', 'w_norm', 'q_dot', 'phi')}
+                 for o in outs]
+        for _ in range(3):
+            loop.step(9_000_000, rng.normal(scale=0.1, size=N), rand_ref(rng))
+        for o, s in zip(outs, saved):
+            for f, v in s.items():
+                np.testing.assert_array_equal(getattr(o, f), v, err_msg=f'{kind}.{f}')
+
+
+def test_copied_and_pickled_loops_continue_like_the_original() -> None:
+    """The network keeps views into a work buffer; copies must get their own, not share or lose
+    them (a deep copy or a pickle round trip continues exactly like the original)."""
+    import copy
+    import pickle
+    rng = np.random.default_rng(9)
+    for kind in CONTROLLER_TYPES:
+        loop = make_control_loop(kind)
+        for k in range(20):
+            loop.step(k * 1_000_000, rng.normal(scale=0.1, size=N), rand_ref(rng))
+        copies = [copy.deepcopy(loop), pickle.loads(pickle.dumps(loop))]
+        for k in range(20, 40):
+            q, ref = rng.normal(scale=0.1, size=N), rand_ref(rng)
+            want = loop.step(k * 1_000_000, q, ref)
+            for c in copies:
+                got = c.step(k * 1_000_000, q, ref)
+                np.testing.assert_array_equal(got.u, want.u)
+                np.testing.assert_array_equal(got.phi, want.phi)
+
+
+def test_rbf_network_matches_eq2_and_eq22() -> None:
+    """RBFNetwork alone: phi (eq. 2 with scaled inputs), output, column norms and the update,
+    for a scalar and a per-centre Gamma, against numpy written out."""
+    rng = np.random.default_rng(2)
+    a, l, n = 5, 4, 2  # noqa: E741
+    lo, hi = -rng.uniform(1, 3, a) + 0.7, rng.uniform(1, 3, a)
+    centres = rng.uniform(lo, hi, (l, a))
+    p = RBFParams.from_ranges(lo, hi, l, rng.uniform(0.5, 2, l), centres=centres)
+    for Gamma in (0.3, rng.uniform(0.1, 1.0, l)):
+        net = RBFNetwork(p, n, Gamma)
+        net.W[:] = rng.normal(size=(l, n))
+        for _ in range(20):
+            x = rng.uniform(lo, hi)
+            xs = (x - (hi + lo) / 2) / ((hi - lo) / 2)
+            mu = (centres - (hi + lo) / 2) / ((hi - lo) / 2)
+            phi = np.exp(-np.sum((xs - mu) ** 2, axis=1) / (2 * p.widths ** 2))
+            np.testing.assert_allclose(net.phi(x), phi, rtol=1e-12)
+            np.testing.assert_allclose(net.phi(list(x)), phi, rtol=1e-12)
+            np.testing.assert_allclose(net.output(phi), net.W.T @ phi, rtol=1e-12)
+            np.testing.assert_allclose(net.column_norms(), np.linalg.norm(net.W, axis=0),
+                                       rtol=1e-12)
+            S, W0 = rng.normal(size=n), net.W.copy()
+            net.update(phi, S, 2e-3)
+            np.testing.assert_allclose(net.W, W0 + 2e-3 * np.asarray(Gamma)[..., None]
+                                       * np.outer(phi, S) * np.ones((l, 1)), rtol=1e-12)
+        net.W = np.ascontiguousarray(net.W)                  # replaced by a row-major array
+        W0 = net.W.copy()
+        net.update(phi, S, 1e-3)
+        np.testing.assert_allclose(net.W, W0 + 1e-3 * np.asarray(Gamma)[..., None]
+                                   * np.outer(phi, S) * np.ones((l, 1)), rtol=1e-12)
+        net.reset()
+        assert not net.W.any()
+
+
 def test_robust_term_is_zero_at_S_zero() -> None:
     ctrl = make_controller('tsmc')
     ref = Reference(np.zeros(N), np.zeros(N), np.zeros(N))
@@ -109,6 +277,23 @@ def test_rbf_explicit_centres_and_widths() -> None:
     phi = net.phi(np.array([1.0, 1.0]))
     assert phi[1] == pytest.approx(1.0)
     assert phi[0] == pytest.approx(np.exp(-2.0 / (2 * 0.25)))
+
+
+def test_dirty_derivative_first_sample_and_recursion() -> None:
+    """v_0 = 0 at the first sample (and after reset); then v_k = (tau v_{k-1} + q_k - q_{k-1})
+    / (tau + T), written out in numpy; lists are accepted like arrays."""
+    tau, T = 0.004, 1e-3
+    f = DirtyDerivative(DirtyDerivativeParams(tau=tau, T=T), 3)
+    rng = np.random.default_rng(4)
+    for _ in range(2):
+        qs = rng.normal(size=(50, 3))
+        v = f.update(list(qs[0]))
+        assert isinstance(v, np.ndarray) and v.shape == (3,) and not v.any()
+        v_want = np.zeros(3)
+        for k in range(1, 50):
+            v_want = (tau * v_want + (qs[k] - qs[k - 1])) / (tau + T)
+            np.testing.assert_allclose(f.update(qs[k]), v_want, rtol=1e-12, atol=1e-12)
+        f.reset()
 
 
 def test_dirty_derivative_tracks_a_ramp_with_lag_tau() -> None:

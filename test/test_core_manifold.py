@@ -96,6 +96,27 @@ def test_finite_time_reaching_eq12() -> None:
         assert t < t_zero                         # eq. 12: time to e = 0 bounds it
 
 
+@pytest.mark.parametrize('manifold', [
+    TerminalManifold(np.array([10.0, 7.0, 30.0]), P, np.array([1e-4, 1e-2, 0.3])),
+    LinearManifold(np.array([30.0, 12.0, 5.0]))])
+def test_sliding_floats_match_the_array_manifold(manifold: object) -> None:
+    """The per-joint float path of the laws agrees with lam_dlam on arrays, in both branches."""
+    rng = np.random.default_rng(8)
+    for _ in range(300):
+        scale = rng.choice([1e-5, 1e-3, 1e-1, 1.0], size=3)
+        e, e_dot = rng.normal(size=3) * scale, rng.normal(size=3)
+        q_d_dot, q_d_ddot = rng.normal(size=3), rng.normal(size=3)
+        lam, dlam = manifold.lam_dlam(e)                                # type: ignore[attr-defined]
+        S, qr_dot, qr_ddot = manifold.sliding_floats(                   # type: ignore[attr-defined]
+            e.tolist(), e_dot.tolist(), q_d_dot.tolist(), q_d_ddot.tolist())
+        np.testing.assert_allclose(S, e_dot + lam, rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(qr_dot, q_d_dot + lam, rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(qr_ddot, q_d_ddot + dlam * e_dot, rtol=1e-14, atol=1e-15)
+        assert all(type(v) is float for v in S + qr_dot + qr_ddot)
+    zero = [0.0] * 3
+    assert manifold.sliding_floats(zero, zero, zero, zero) == (zero, zero, zero)  # type: ignore
+
+
 def test_linear_manifold() -> None:
     m = LinearManifold(np.array([30.0, 30.0, 30.0]))
     e = np.array([0.1, -0.2, 0.0])

@@ -44,6 +44,35 @@ def test_paper_reference_values_and_derivatives() -> None:
     assert paper_reference(np.zeros(5)).q_d.shape == (5, 3)
 
 
+def test_paper_reference_scalar_path_matches_array_path() -> None:
+    """A scalar t takes a float path (every sample); it must give the array path's values."""
+    ts = np.linspace(0.0, 40.0, 1001)
+    batch = paper_reference(ts)
+    for k in (0, 1, 17, 500, 1000):
+        for t in (float(ts[k]), np.float64(ts[k])):
+            s = paper_reference(t)
+            assert isinstance(s.q_d, np.ndarray) and s.q_d.shape == (3,)
+            for f in ('q_d', 'q_d_dot', 'q_d_ddot'):
+                np.testing.assert_allclose(getattr(s, f), getattr(batch, f)[k], rtol=1e-15,
+                                           atol=1e-16)
+    np.testing.assert_array_equal(paper_reference(2).q_d, paper_reference(2.0).q_d)
+    m = ReferenceManager(3, 'paper')
+    for k in range(0, 200, 37):           # t = (stamp - t0) * 1e-9, t0 = 3 ms the first sample
+        s = m.sample(3 * MS + k * MS, np.zeros(3))
+        np.testing.assert_array_equal(s.q_d, paper_reference((k * MS) * 1e-9).q_d)  # type: ignore
+
+
+def test_setpoint_is_a_frozen_dataclass() -> None:
+    import dataclasses
+    s = Setpoint(np.zeros(3), np.ones(3), np.full(3, 2.0))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.q_d = np.ones(3)  # type: ignore[misc]
+    assert [f.name for f in dataclasses.fields(s)] == ['q_d', 'q_d_dot', 'q_d_ddot']
+    r = dataclasses.replace(s, q_d_dot=np.zeros(3))
+    assert not r.q_d_dot.any() and r.q_d_ddot[0] == 2.0
+    assert Setpoint(q_d=s.q_d, q_d_dot=s.q_d_dot, q_d_ddot=s.q_d_ddot).q_d_ddot is s.q_d_ddot
+
+
 def test_hold_reference() -> None:
     s = HoldReference(np.array([0.1, -0.2, 0.3]))(12.0)
     np.testing.assert_array_equal(s.q_d, [0.1, -0.2, 0.3])

@@ -9,6 +9,11 @@ All three share one interface, :class:`Controller`, so they are interchangeable:
 the in-process backend both call, so that they compute the same floats.
 
 Units: q (rad), q_dot (rad/s), S (rad/s), u (A, armature current).
+
+Cost: the loop runs at 1 kHz on n = 3 joints, where a numpy call (~0.5 us) costs far more than
+its arithmetic. The per-joint terms (manifold, S, feedback, robust term, filter) are therefore
+evaluated on plain Python floats and turned into the output arrays once; only the RBF network
+(l = 21 centres, 4n inputs) uses numpy, with a few whole-vector calls (see rbf.py).
 """
 from __future__ import annotations
 
@@ -22,8 +27,7 @@ from numpy.typing import NDArray
 
 from tsmc_ros.config import config_path, flatten, load_params, unflatten
 from tsmc_ros.core.filters import DirtyDerivative, DirtyDerivativeParams
-from tsmc_ros.core.manifold import (LinearManifold, TerminalManifold, odd_ratio,
-                                    positive_vector, sig)
+from tsmc_ros.core.manifold import LinearManifold, TerminalManifold, odd_ratio, positive_vector
 from tsmc_ros.core.rbf import RBFNetwork, RBFParams
 from tsmc_ros.core.trajectory import Setpoint
 from tsmc_ros.errors import ParameterError
@@ -213,28 +217,35 @@ class TSMC:
     def __init__(self, params: TSMCParams, n: int = 3) -> None:
         self.params, self.n = params, n
         self.net = RBFNetwork(params.rbf, n, params.Gamma)
-        self._x = np.empty(4 * n)
         self._rho = params.sigma + params.sigma1
+        self._K = params.K.tolist()
 
     def reset(self) -> None:
         self.net.reset()
 
     def compute(self, q: Array, q_dot: Array, ref: Reference) -> ControlOutput:
-        m, n, x = self.params.manifold, self.n, self._x
+        """Law of one sample; q, q_dot and the fields of ``ref`` are float arrays (n,)."""
         e = ref.q_d - q
         e_dot = ref.q_d_dot - q_dot
-        lam, dlam = m.lam_dlam(e)
-        S = e_dot + lam
-        x[:n], x[n:2 * n] = q, q_dot
-        x[2 * n:3 * n] = ref.q_d_dot + lam                 # q_r_dot
-        x[3 * n:] = ref.q_d_ddot + dlam * e_dot            # q_r_ddot (bounded lambda')
-        phi = self.net.phi(x)
+        # S = e_dot + lambda(e), q_r_dot = q_d_dot + lambda(e), q_r_ddot = q_d_ddot + lambda' e_dot
+        S, qr_dot, qr_ddot = self.params.manifold.sliding_floats(
+            e.tolist(), e_dot.tolist(), ref.q_d_dot.tolist(), ref.q_d_ddot.tolist())
+        phi = self.net.phi(q.tolist() + q_dot.tolist() + qr_dot + qr_ddot)   # phi(x)
         nn = self.net.output(phi)
-        fb = self.params.K * sig(S, self.params.r)
-        norm = math.sqrt(float(S @ S))
-        robust = self._rho * S / norm if norm > 0.0 else np.zeros(n)
-        return ControlOutput(u=nn + fb + robust, e=e, e_dot=e_dot, S=S, nn=nn, feedback=fb,
-                             robust=robust, w_norm=self.net.column_norms(), q_dot=q_dot, phi=phi)
+        r, rho = self.params.r, self._rho
+        norm = math.hypot(*S)                                   # ||S||
+        fb: list[float] = []
+        robust: list[float] = []
+        u: list[float] = []
+        for K_i, S_i, nn_i in zip(self._K, S, nn.tolist()):
+            fb_i = K_i * math.copysign(abs(S_i) ** r, S_i)      # K sig(S)^r
+            u0_i = rho * S_i / norm if norm > 0.0 else 0.0      # (sigma + sigma1) S / ||S||
+            fb.append(fb_i)
+            robust.append(u0_i)
+            u.append(nn_i + fb_i + u0_i)
+        # Positional, in field order: a dataclass __init__ with 10 keywords costs ~1 us more.
+        return ControlOutput(np.array(u), e, e_dot, np.array(S), nn, np.array(fb),
+                             np.array(robust), self.net.column_norms(), q_dot, phi)
 
     def adapt(self, out: ControlOutput, T: float) -> None:
         self.net.update(out.phi, out.S, T)
@@ -246,26 +257,34 @@ class LSMC:
     def __init__(self, params: LSMCParams, n: int = 3) -> None:
         self.params, self.n = params, n
         self.net = RBFNetwork(params.rbf, n, params.Gamma)
-        self._x = np.empty(4 * n)
+        self._K = params.K.tolist()
 
     def reset(self) -> None:
         self.net.reset()
 
     def compute(self, q: Array, q_dot: Array, ref: Reference) -> ControlOutput:
-        Lam, n, x = self.params.manifold.Lambda, self.n, self._x
+        """Law of one sample; q, q_dot and the fields of ``ref`` are float arrays (n,)."""
         e = ref.q_d - q
         e_dot = ref.q_d_dot - q_dot
-        S = e_dot + Lam * e
-        x[:n], x[n:2 * n] = q, q_dot
-        x[2 * n:3 * n] = ref.q_d_dot + Lam * e
-        x[3 * n:] = ref.q_d_ddot + Lam * e_dot
-        phi = self.net.phi(x)
+        # S = e_dot + lambda(e), q_r_dot = q_d_dot + lambda(e), q_r_ddot = q_d_ddot + lambda' e_dot
+        S, qr_dot, qr_ddot = self.params.manifold.sliding_floats(
+            e.tolist(), e_dot.tolist(), ref.q_d_dot.tolist(), ref.q_d_ddot.tolist())
+        phi = self.net.phi(q.tolist() + q_dot.tolist() + qr_dot + qr_ddot)   # phi(x)
         nn = self.net.output(phi)
-        fb = self.params.K * S
-        norm = math.sqrt(float(S @ S))
-        robust = self.params.sigma * S / norm if norm > 0.0 else np.zeros(n)
-        return ControlOutput(u=nn + fb + robust, e=e, e_dot=e_dot, S=S, nn=nn, feedback=fb,
-                             robust=robust, w_norm=self.net.column_norms(), q_dot=q_dot, phi=phi)
+        sigma = self.params.sigma
+        norm = math.hypot(*S)                                   # ||S||
+        fb: list[float] = []
+        robust: list[float] = []
+        u: list[float] = []
+        for K_i, S_i, nn_i in zip(self._K, S, nn.tolist()):
+            fb_i = K_i * S_i                                    # K S
+            u0_i = sigma * S_i / norm if norm > 0.0 else 0.0    # sigma S / ||S||
+            fb.append(fb_i)
+            robust.append(u0_i)
+            u.append(nn_i + fb_i + u0_i)
+        # Positional, in field order: a dataclass __init__ with 10 keywords costs ~1 us more.
+        return ControlOutput(np.array(u), e, e_dot, np.array(S), nn, np.array(fb),
+                             np.array(robust), self.net.column_norms(), q_dot, phi)
 
     def adapt(self, out: ControlOutput, T: float) -> None:
         self.net.update(out.phi, out.S, T)
@@ -286,8 +305,9 @@ class PD:
         e_dot = ref.q_d_dot - q_dot
         fb = self.params.Kp * e + self.params.Kd * e_dot
         z = self._zero
-        return ControlOutput(u=fb, e=e, e_dot=e_dot, S=fb / self.params.Kd, nn=z.copy(),
-                             feedback=fb, robust=z.copy(), w_norm=z.copy(), q_dot=q_dot)
+        # (u, e, e_dot, S, nn, feedback, robust, w_norm, q_dot), positional as in TSMC
+        return ControlOutput(fb, e, e_dot, fb / self.params.Kd, z.copy(), fb, z.copy(), z.copy(),
+                             q_dot)
 
     def adapt(self, out: ControlOutput, T: float) -> None:
         pass

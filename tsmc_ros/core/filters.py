@@ -36,27 +36,35 @@ class DirtyDerivativeParams:
 
 @dataclass
 class DirtyDerivative:
-    """State of the filter for n channels."""
+    """State of the filter for n channels.
+
+    The state is kept as plain floats: per sample the filter is 3 n float operations, cheaper
+    in Python than the numpy calls on n = 3 elements.
+    """
 
     params: DirtyDerivativeParams
     n: int
-    _q_prev: Array | None = field(default=None, repr=False)
-    _v: Array = field(init=False, repr=False)
+    _q_prev: list[float] | None = field(default=None, repr=False)     # q_{k-1} (rad)
+    _v: list[float] = field(init=False, repr=False)                   # v_{k-1} (rad/s)
 
     def __post_init__(self) -> None:
-        self._v = np.zeros(self.n)
+        self._v = [0.0] * self.n
         self._a = self.params.tau / (self.params.tau + self.params.T)
         self._b = 1.0 / (self.params.tau + self.params.T)
 
     def reset(self) -> None:
         self._q_prev = None
-        self._v = np.zeros(self.n)
+        self._v = [0.0] * self.n
 
     def update(self, q: Array) -> Array:
-        """Feed q_k (rad), shape (n,); return the velocity estimate v_k (rad/s)."""
-        if self._q_prev is None:
-            self._q_prev = np.array(q, dtype=float)
-            return self._v.copy()
-        self._v = self._a * self._v + self._b * (q - self._q_prev)
-        self._q_prev = np.array(q, dtype=float)
-        return self._v.copy()
+        """Feed q_k (rad), shape (n,); return the velocity estimate v_k (rad/s), a new array."""
+        # tolist gives the float values of any real array; asarray only for other sequences
+        qk = q.tolist() if isinstance(q, np.ndarray) else np.asarray(q, dtype=float).tolist()
+        if self._q_prev is not None:
+            a, b = self._a, self._b
+            v: list[float] = []
+            for v_i, q_i, qp_i in zip(self._v, qk, self._q_prev):
+                v.append(a * v_i + b * (q_i - qp_i))
+            self._v = v
+        self._q_prev = qk             # first sample: q_{k-1} = q_0, v_0 = 0
+        return np.array(self._v)

@@ -10,10 +10,14 @@ Notation (per joint i, arrays of shape (n,)):
 * Linear manifold (LSMC baseline): S = e_dot + Lambda e.
 
 Both expose ``lam(e)`` and ``dlam(e)`` = d lambda / d e, so that
-q_r_dot = q_d_dot + lam(e) and q_r_ddot = q_d_ddot + dlam(e) * e_dot.
+q_r_dot = q_d_dot + lam(e) and q_r_ddot = q_d_ddot + dlam(e) * e_dot (``lam_dlam(e)`` gives both),
+on arrays of any shape. ``sliding_floats`` evaluates S, q_r_dot and q_r_ddot of one sample on
+lists of n plain floats: the per-sample path of the laws, where for n = 3 float arithmetic costs
+less than numpy calls on 3-element arrays (~0.5 us each, whatever the size).
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from fractions import Fraction
 
@@ -88,6 +92,10 @@ class TerminalManifold:
         # Per-sample constants, hoisted out of lam_dlam (same floats as computing them inline).
         object.__setattr__(self, '_Lp', self.Lambda * self.p)
         object.__setattr__(self, '_K2x2', 2.0 * self.K2)
+        # ... and per joint as floats for sliding_floats: (Lambda, p Lambda, es, K1, K2, 2 K2).
+        object.__setattr__(self, '_joints', tuple(zip(
+            self.Lambda.tolist(), self._Lp.tolist(), self.es.tolist(), self.K1.tolist(),
+            self.K2.tolist(), self._K2x2.tolist())))
 
     #: K1 = Lambda (2 - p) es^(p-1), shape (n,).
     K1: Array = field(init=False, repr=False, compare=False)
@@ -118,12 +126,42 @@ class TerminalManifold:
         dlam = np.where(outer, self._Lp * ap1, self.K1 + self._K2x2 * a)
         return lam, dlam
 
+    def sliding_floats(self, e: Sequence[float], e_dot: Sequence[float],
+                       q_d_dot: Sequence[float], q_d_ddot: Sequence[float]
+                       ) -> tuple[list[float], list[float], list[float]]:
+        """S, q_r_dot, q_r_ddot of one sample, joint by joint on n plain floats each.
+
+        S = e_dot + lambda(e) (rad/s), q_r_dot = q_d_dot + lambda(e) (rad/s),
+        q_r_ddot = q_d_ddot + lambda'(e) e_dot (rad/s^2): the branches of :meth:`lam_dlam`,
+        evaluated per joint (the laws call this every sample). All four inputs have n values
+        (not checked here: the laws take them from (n,) arrays).
+        """
+        pm1 = self.p - 1.0
+        S: list[float] = []
+        qr_dot: list[float] = []
+        qr_ddot: list[float] = []
+        for e_i, ed_i, vd_i, ad_i, (L, Lp, es, K1, K2, K2x2) in zip(
+                e, e_dot, q_d_dot, q_d_ddot, self._joints):
+            a = abs(e_i)
+            if a > es:                       # Lambda sig(e)^p, Lambda p |e|^(p-1)
+                ap1 = a ** pm1               # |e|^(p-1); a > es >= 0, so finite
+                lam, dlam = L * ap1 * e_i, Lp * ap1
+            else:                            # boundary layer: K1 e + K2 e |e|, K1 + 2 K2 |e|
+                lam, dlam = (K1 + K2 * a) * e_i, K1 + K2x2 * a
+            S.append(ed_i + lam)
+            qr_dot.append(vd_i + lam)
+            qr_ddot.append(ad_i + dlam * ed_i)
+        return S, qr_dot, qr_ddot
+
 
 @dataclass(frozen=True)
 class LinearManifold:
     """Linear sliding manifold S = e_dot + Lambda e (LSMC baseline)."""
 
     Lambda: Array
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, '_Lam', tuple(self.Lambda.tolist()))   # for sliding_floats
 
     def lam(self, e: Array) -> Array:
         return self.Lambda * np.asarray(e, dtype=float)
@@ -133,6 +171,21 @@ class LinearManifold:
 
     def lam_dlam(self, e: Array) -> tuple[Array, Array]:
         return self.lam(e), self.dlam(e)
+
+    def sliding_floats(self, e: Sequence[float], e_dot: Sequence[float],
+                       q_d_dot: Sequence[float], q_d_ddot: Sequence[float]
+                       ) -> tuple[list[float], list[float], list[float]]:
+        """S = e_dot + Lambda e, q_r_dot = q_d_dot + Lambda e, q_r_ddot = q_d_ddot + Lambda e_dot
+        of one sample, joint by joint on n plain floats each (see TerminalManifold)."""
+        S: list[float] = []
+        qr_dot: list[float] = []
+        qr_ddot: list[float] = []
+        for e_i, ed_i, vd_i, ad_i, L in zip(e, e_dot, q_d_dot, q_d_ddot, self._Lam):
+            lam = L * e_i
+            S.append(ed_i + lam)
+            qr_dot.append(vd_i + lam)
+            qr_ddot.append(ad_i + L * ed_i)
+        return S, qr_dot, qr_ddot
 
 
 def unmodified_terminal_qr_ddot(e: Array, e_dot: Array, Lambda: Array, p: float,

@@ -14,10 +14,12 @@ explicit centre matrix is given.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg.blas import dger
 
 from tsmc_ros.errors import ParameterError
 
@@ -97,7 +99,19 @@ class RBFParams:
 
 
 class RBFNetwork:
-    """Evolving state: the weights W_hat (l x n), zero initially (paper)."""
+    """Evolving state: the weights W_hat (l x n), zero initially (paper).
+
+    Per sample this is a handful of numpy calls on whole vectors (n = 3, l = 21, a = 12: the cost
+    is the ~0.5 us overhead per call, not arithmetic), with every constant precomputed:
+
+    * phi: ||x~ - mu~_j||^2 = sum_i x~_i^2 - 2 mu~_j . x~ + ||mu~_j||^2, so the l exponents
+      -||x~ - mu~_j||^2 / (2 sigma_j^2) are one matrix-vector product M z with
+      z = [x~, x~^2 (elementwise), 1] (2a + 1) and row j of M =
+      [mu~_j / sigma_j^2, -1 / (2 sigma_j^2) (a times), -||mu~_j||^2 / (2 sigma_j^2)].
+    * update: the rank-1 update W_hat += T Gamma phi S^T in place, one BLAS dger call
+      (scipy.linalg.blas). W_hat is stored column-major (Fortran order) for it, so W_hat^T is a
+      row-major (n, l) view for the products with phi.
+    """
 
     def __init__(self, params: RBFParams, n: int, Gamma: float | Array) -> None:
         self.params = params
@@ -109,27 +123,67 @@ class RBFNetwork:
             raise ParameterError(f'Gamma = {Gamma!r}: a positive scalar or {params.l} positive '
                                  'values (diagonal of Gamma)')
         self.Gamma = g
-        self.W = np.zeros((params.l, n))
-        self._inv2s2 = 1.0 / (2.0 * params.widths ** 2)
+        self.W = np.zeros((params.l, n), order='F')
+        l, a = params.l, params.a  # noqa: E741
+        inv2s2 = 1.0 / (2.0 * params.widths ** 2)                        # 1 / (2 sigma_j^2), (l,)
+        mu = params.centres                                               # mu~, (l, a)
+        self._M = np.empty((l, 2 * a + 1))
+        self._M[:, :a] = 2.0 * inv2s2[:, None] * mu
+        self._M[:, a:2 * a] = -inv2s2[:, None]
+        self._M[:, 2 * a] = -inv2s2 * np.einsum('ij,ij->i', mu, mu)
+        self._z = np.ones(2 * a + 1)      # [x~, x~^2, 1]; z[2a] = 1 stays
+        self._bind_views()
+        # c = 0 (symmetric ranges, the default): x - c is x, skip the call.
+        self._offset = params.offset if np.any(params.offset != 0.0) else None
+        # Gamma = gamma I (a scalar Gamma, the default): T gamma is dger's scalar alpha.
+        self._gamma = float(g[0]) if np.all(g == g[0]) else None
+        self._TGphi = np.empty(l)         # T Gamma phi, for a per-centre Gamma
+        self._W2 = np.empty((l, n), order='F')   # W_hat * W_hat, for the column norms
+        self._ones = np.ones(l)
+
+    def _bind_views(self) -> None:
+        a = self.params.a
+        self._xs, self._xs2 = self._z[:a], self._z[a:2 * a]   # x~, x~^2 written straight into z
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        # copy.deepcopy and pickle copy every array on its own: re-make the views into the new z.
+        self.__dict__.update(state)
+        self._bind_views()
 
     def reset(self) -> None:
         self.W[:] = 0.0
 
-    def phi(self, x: Array) -> Array:
-        """Hidden-layer output phi(x), shape (l,), each in (0, 1]."""
-        p = self.params
-        xs = (np.asarray(x, dtype=float) - p.offset) / p.half_range
-        d = xs[None, :] - p.centres
-        return np.exp(-np.einsum('ij,ij->i', d, d) * self._inv2s2)
+    def phi(self, x: Array | Sequence[float]) -> Array:
+        """Hidden-layer output phi(x), shape (l,), in (0, 1]; x (a,) in input units.
+
+        (At a centre the expanded square may round to -1e-16, so phi_j can be 1 + 1e-16.)
+        """
+        p, xs = self.params, self._xs
+        if self._offset is None:
+            np.divide(x, p.half_range, out=xs)                # x~ = x / h
+        else:
+            np.subtract(x, self._offset, out=xs)              # x~ = (x - c) / h
+            np.divide(xs, p.half_range, out=xs)
+        np.multiply(xs, xs, out=self._xs2)                    # x~^2
+        arg = self._M.dot(self._z)                            # -||x~ - mu~_j||^2 / (2 sigma_j^2)
+        return np.exp(arg, out=arg)
 
     def output(self, phi: Array) -> Array:
         """f_hat = W_hat^T phi, shape (n,)."""
-        return self.W.T @ phi
+        return self.W.T.dot(phi)
 
     def update(self, phi: Array, S: Array, T: float) -> None:
         """One explicit-Euler step of W_hat_dot = Gamma phi S^T over T seconds."""
-        self.W += (T * self.Gamma * phi)[:, None] * np.asarray(S, dtype=float)[None, :]
+        if self._gamma is not None:
+            alpha, x = T * self._gamma, phi
+        else:
+            alpha, x = 1.0, np.multiply(T * self.Gamma, phi, out=self._TGphi)
+        # W_hat += alpha x S^T in place (a copy only if W was replaced by a row-major array)
+        W = dger(alpha, x, S, a=self.W, overwrite_a=True)
+        if W is not self.W:
+            self.W[:] = W
 
     def column_norms(self) -> Array:
         """||W_hat[:, i]|| for each joint i, shape (n,)."""
-        return np.sqrt(np.einsum('ij,ij->j', self.W, self.W))
+        sq = np.multiply(self.W, self.W, out=self._W2).T.dot(self._ones)
+        return np.sqrt(sq, out=sq)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from math import cos, sin
 from typing import Literal
 
 import numpy as np
@@ -34,13 +35,19 @@ ReferenceMode = Literal['paper', 'hold', 'topic']
 REFERENCE_MODES: tuple[str, ...] = ('paper', 'hold', 'topic')
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Setpoint:
     """One sample of the desired trajectory: q_d (rad), q_d_dot (rad/s), q_d_ddot (rad/s^2), (n,)."""
 
     q_d: Array
     q_d_dot: Array
     q_d_ddot: Array
+
+    def __init__(self, q_d: Array, q_d_dot: Array, q_d_ddot: Array) -> None:
+        # The generated frozen __init__ sets each field through object.__setattr__ (~0.3 us more,
+        # and a Setpoint is built every sample); writing the instance dict is the same result.
+        d = self.__dict__
+        d['q_d'], d['q_d_dot'], d['q_d_ddot'] = q_d, q_d_dot, q_d_ddot
 
 
 # ---------------------------------------------------------------- built-in references
@@ -55,20 +62,36 @@ class PaperReference:
     omega: tuple[float, ...] = (1.0, 0.5, 1.0)          # rad/s
 
     def __post_init__(self) -> None:
-        # Arrays built once: this is evaluated every sample (1 kHz).
+        # Constants built once: this is evaluated every sample (1 kHz).
         c, a, w = (np.asarray(v, dtype=float) for v in (self.offset, self.amplitude, self.omega))
         object.__setattr__(self, '_c', c)
         object.__setattr__(self, '_a', a)
         object.__setattr__(self, '_w', w)
         object.__setattr__(self, '_aw', a * w)
         object.__setattr__(self, '_aww', -a * w * w)
+        # Per joint as plain floats (c_i, a_i, omega_i, a_i omega_i, -a_i omega_i^2), same values.
+        object.__setattr__(self, '_joints', tuple(zip(
+            c.tolist(), a.tolist(), w.tolist(), self._aw.tolist(), self._aww.tolist())))
 
     def __call__(self, t: float | Array) -> Setpoint:
         """Sample at t (s): scalar t gives arrays (n,); an array t of shape (m,) gives (m, n)."""
+        if isinstance(t, (float, int)):
+            return self.at(t)
         wt = self._w * (t if np.isscalar(t) else np.asarray(t, dtype=float)[..., None])
         s = np.sin(wt)
-        return Setpoint(q_d=self._c + self._a * s, q_d_dot=self._aw * np.cos(wt),
-                        q_d_ddot=self._aww * s)
+        return Setpoint(self._c + self._a * s, self._aw * np.cos(wt), self._aww * s)
+
+    def at(self, t: float) -> Setpoint:
+        """Sample at one time t (s), arrays (n,): the 1 kHz path, float math joint by joint
+        (cheaper than numpy calls on n = 3 elements; the same values as the array path)."""
+        q_d, q_d_dot, q_d_ddot = [], [], []
+        for c, a, w, aw, aww in self._joints:
+            wt = w * t
+            s = sin(wt)
+            q_d.append(c + a * s)
+            q_d_dot.append(aw * cos(wt))
+            q_d_ddot.append(aww * s)
+        return Setpoint(np.array(q_d), np.array(q_d_dot), np.array(q_d_ddot))
 
 
 PAPER_REFERENCE = PaperReference()
@@ -340,6 +363,8 @@ class ReferenceManager:
                                                 or self._at_rest(q_meas))
         if self._traj is not None:
             sp: Setpoint | None = self._traj(stamp_ns)
+        elif self.mode == 'paper':      # = _base, without its checks (every sample, the default)
+            sp = self.paper.at((stamp_ns - self.t0_ns) * 1e-9)
         else:
             sp = self._base(stamp_ns, q_meas)
         self._last_ns, self._last, self._last_q = int(stamp_ns), sp, q_meas
