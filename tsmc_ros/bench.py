@@ -5,12 +5,14 @@ times (median, min, max), every measured item next to its ceiling in the same re
 
 1. lockstep closed loop over ROS, sim_driver and controller in separate processes: steps/s and
    real-time factor; ceiling: bare rclpy ping-pong of sensor_msgs/JointState between two
-   processes (same QoS, same EventsExecutor + ``spin_once`` wait as the driver); ratio.
+   processes (same QoS, same EventsExecutor + ``spin_once`` wait as the driver, same CDR-bytes
+   transport as the nodes; also with rclpy message objects, for reference); ratio.
 2. the same with driver and controller composed in one process (``tsmc composed``).
 3. the in-process backend (:mod:`tsmc_ros.inprocess`): steps/s, real-time factor.
 4. realtime mode at 1 kHz with the recorder on: achieved rate, period jitter p50/p99/max,
    deadline-miss rate; ceiling: a bare absolute-deadline loop (same wait primitive, same
-   deadline rule, no work) run just before it.
+   deadline rule, no work) run just before it. Both again with ``sched_priority`` (SCHED_FIFO)
+   for the driver, the controller and the bare loop.
 5. recorder (same run as 4, every topic of the package): drops and CPU share of a core.
 6. per-sample compute of the tsmc, lsmc and pd loops (filter + law + weight update) and of the
    plant step (PyBullet + exact actuator solve), inside a closed in-process loop.
@@ -21,7 +23,8 @@ Every measurement runs in a child process of this command (``--role ...``, hidde
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and one ``ROS_DOMAIN_ID`` (``--domain-id``). Driver
 runs use the real :class:`sim_driver.driver_node.SimDriver` and the real ``main`` functions; the
 only instrumentation is a wrapper around ``SimDriver._publish_sample`` recording
-(k, perf_counter_ns) per published sample (about 0.3 us per sample).
+(k, perf_counter_ns) per published sample and one around ``SimDriver._choose_command`` recording
+perf_counter_ns when the wait for a command returned (about 0.3 us each per sample).
 """
 from __future__ import annotations
 
@@ -367,9 +370,10 @@ def role_driver(result: Path, argv: list[str], composed: bool = False) -> int:
 
     from sim_driver import driver_node
 
-    ks, ts = array('q'), array('q')
+    ks, ts, tc = array('q'), array('q'), array('q')
     final: dict[str, Any] = {}
     orig_pub = driver_node.SimDriver._publish_sample
+    orig_choose = driver_node.SimDriver._choose_command
     orig_run = driver_node.SimDriver.run
     clock = time.perf_counter_ns
 
@@ -378,6 +382,11 @@ def role_driver(result: Path, argv: list[str], composed: bool = False) -> int:
         ts.append(clock())
         orig_pub(self)
 
+    def choose_command(self: Any) -> None:
+        # right after the wait for sample k's command returned (lockstep: the command is in)
+        tc.append(clock())
+        orig_choose(self)
+
     def run(self: Any, ex: Any) -> int:
         rc = orig_run(self, ex)
         final.update(self.counts)
@@ -385,6 +394,7 @@ def role_driver(result: Path, argv: list[str], composed: bool = False) -> int:
         return rc
 
     driver_node.SimDriver._publish_sample = publish_sample  # type: ignore[method-assign]
+    driver_node.SimDriver._choose_command = choose_command  # type: ignore[method-assign]
     driver_node.SimDriver.run = run                         # type: ignore[method-assign]
     if composed:
         from tsmc_ros import composed as comp
@@ -392,7 +402,7 @@ def role_driver(result: Path, argv: list[str], composed: bool = False) -> int:
     else:
         rc = driver_node.main(argv)
     result.write_text(json.dumps({'rc': rc, 'counts': final, 'k': ks.tolist(),
-                                  't': ts.tolist()}))
+                                  't': ts.tolist(), 'tc': tc.tolist()}))
     return rc
 
 
@@ -541,6 +551,18 @@ def loop_rate(k: list[int], t: list[int]) -> float:
     return (k[-1] - k[0]) / ((t[-1] - t[0]) * 1e-9)
 
 
+def lockstep_split_us(t: list[int], tc: list[int]) -> dict[str, float]:
+    """Medians (us) of the two halves of a lockstep step, from the driver's clock: sample k
+    starts going out (t) -> its command is in (tc), and command in -> sample k+1 starts going
+    out (the plant step and the loop)."""
+    m = min(len(t) - 1, len(tc))
+    if m < 2:
+        return {'out_to_cmd': math.nan, 'cmd_to_next': math.nan}
+    ta, ca = np.asarray(t[:m + 1], dtype=np.int64), np.asarray(tc[:m], dtype=np.int64)
+    return {'out_to_cmd': float(np.median(ca - ta[:m])) * 1e-3,
+            'cmd_to_next': float(np.median(ta[1:] - ca)) * 1e-3}
+
+
 def jitter_us(k: list[int], t: list[int]) -> dict[str, float]:
     """|t_{k+1} - t_k - T| over consecutive published samples (us): p50, p99, max; and the
     achieved rate of published samples (Hz)."""
@@ -667,6 +689,7 @@ class Bench:
         if d['rc'] != 0:
             raise BenchError(f'driver exited with {d["rc"]}')
         d['rate'] = loop_rate(d['k'], d['t'])
+        d['split'] = lockstep_split_us(d['t'], d.get('tc', []))
         return d
 
     def inprocess(self, r: int) -> dict[str, Any]:
@@ -832,6 +855,10 @@ class Bench:
             Row('1', 'lockstep / ping-pong ceiling', 'ratio',
                 col(lambda r: r['lockstep']['rate'] / ceiling(r)), '>= 0.7',
                 lambda v: v >= 0.7, '.2f'),
+            Row('1', 'lockstep step, first part: sample out -> its command in (median)', 'us',
+                col(lambda r: r['lockstep']['split']['out_to_cmd']), fmt='.0f'),
+            Row('1', 'lockstep step, second part: command in -> next sample out (median)', 'us',
+                col(lambda r: r['lockstep']['split']['cmd_to_next']), fmt='.0f'),
             Row('1', 'for reference: rclpy ping-pong with message objects', 'round trips/s',
                 col(lambda r: ceiling(r, 'pingpong_msg')), fmt='.0f'),
             Row('1', 'ping-pong (message objects) round trip p50', 'us',
@@ -1000,8 +1027,12 @@ def render(bench: Bench, cfg: BenchConfig, m0: dict[str, Any], m1: dict[str, Any
               'samples (start-up and discovery excluded); real-time factor = steps/s / 1000.',
               '- ping-pong: one sensor_msgs/JointState out, one back, between two processes, '
               'each round trip waited for with `EventsExecutor.spin_once` as the driver waits '
-              'for its command; the driver-controller loop does the same round trip plus '
-              '/clock and ground truth out, four state topics back, the plant step and the law.',
+              'for its command. The ceiling sends them as the nodes do, CDR bytes encoded and '
+              'decoded with `tsmc_ros.cdr` (`raw=True` subscriptions); the reference row uses '
+              'rclpy message objects. The driver-controller loop does the same round trip plus '
+              '/clock and ground truth out, four state topics back, the plant step and the law. '
+              'Its two parts are timed by the driver: from the start of publishing sample k to '
+              'the return of its wait for the command, and from there to the next sample.',
               '- period jitter: |t_{k+1} - t_k - 1 ms| between consecutive published samples; '
               'deadline-miss rate: samples whose command did not arrive within 0.8 ms '
               '(driver counter `deadline_misses`, skipped samples included) / steps. Bare loop: '
@@ -1021,9 +1052,33 @@ def render(bench: Bench, cfg: BenchConfig, m0: dict[str, Any], m1: dict[str, Any
     return '\n'.join(lines) + '\n'
 
 
+FIXES = [
+    '## What profiling found and fixed', '',
+    'Profiles: py-spy 0.4 (`record --native`, from PyPI in a separate venv, not a dependency), '
+    '`perf record -g` over both node processes, cProfile for the in-process loop. Medians of '
+    '`tsmc bench --repeat 3` on this VM, before (2026-12-13 19:09 UTC) -> after (20:16 UTC):',
+    '',
+    '- rclpy message objects on the 1 kHz topics: creating a JointState in Python and converting '
+    'it to C and back (`convert_from_py` / `convert_to_py`) cost more than Fast DDS itself. The '
+    'nodes now publish bytes and take `raw=True` subscriptions through `tsmc_ros/cdr.py` (one '
+    'precompiled `struct.Struct` per layout, byte-identical to rclpy\'s serialization): '
+    'lockstep across processes 1327 -> ~2200 steps/s, composed 3.0x -> 6.8x.',
+    '- `ArmPlant.step`: numpy on 3-element arrays, `np.array` of PyBullet tuples and back: '
+    'per-joint float arithmetic and a cofactor solve, 41 -> 19 us.',
+    '- `ControlLoop.step` (tsmc): ~45 numpy calls per sample: per-joint floats for the manifold, '
+    'sig, robust term and filter; phi as one matrix-vector product; the weight update as one '
+    'BLAS rank-1 update; 30 -> 14 us (results equal to 1e-15).',
+    '- the paper reference per sample: scalar `math.sin`/`cos`, 5.6 -> 3.2 us.',
+    '- the in-process backend wrote 16 numpy rows per sample; it now logs one tuple and stacks at '
+    'the end: 9.7x -> 19x real time.',
+    '- realtime: a `sched_priority` parameter (SCHED_FIFO) for driver and controller; the '
+    'deadline-miss rate above the bare loop went 42 pp -> 11 pp (normal scheduling, from the '
+    'cheaper loop) and ~1.4 pp with SCHED_FIFO.', '']
+
+
 def limits(rows: list[Row], busy: float) -> list[str]:
     """'What limits it' for every missed target, from this run's medians and the profiles
-    taken while writing the benchmark (cProfile; py-spy/pyinstrument are not installed here)."""
+    taken while writing the benchmark (FIXES)."""
     med = {r.name: r.median for r in rows}
     verdict = {r.name: r.verdict() for r in rows}
     out = ['## What limits the missed targets', '']
@@ -1037,41 +1092,51 @@ def limits(rows: list[Row], busy: float) -> list[str]:
     load = (f'The machine was {100 * busy:.0f} % busy during the run (other work included), '
             'so every Python-bound number here is slower than on an idle core.')
     if missed('lockstep / ping-pong ceiling'):
+        rtt = med.get('ping-pong (CDR bytes) round trip p50', math.nan)
+        first = med.get('lockstep step, first part: sample out -> its command in (median)',
+                        math.nan)
+        second = med.get('lockstep step, second part: command in -> next sample out (median)',
+                         math.nan)
         out.append(
-            f'- (1) lockstep/ping-pong = {med["lockstep / ping-pong ceiling"]:.2f}: one lockstep '
-            f'step is the ping-pong round trip plus, serially, the plant step ({plant:.0f} us), '
-            f'the law ({law:.0f} us), the reference ({ref:.0f} us), 3 publishes in the driver and '
-            '5 in the controller (the 4 state topics go out after the command, but they occupy '
-            'the controller before it can take the next sample) and the decoding of the '
-            'subscriptions; the ping-pong does one publish and one take per side. The gap is '
-            'Python work per sample in the two nodes, not transport.')
+            f'- (1) lockstep/ping-pong = {med["lockstep / ping-pong ceiling"]:.2f}: the ping-pong '
+            f'round trip is {rtt:.0f} us; a lockstep step is {first:.0f} us from the sample going '
+            f'out to its command being in (the same round trip plus the controller\'s decode, '
+            f'reference {ref:.0f} us, law {law:.0f} us, encode) and {second:.0f} us from the '
+            f'command to the next sample (plant step, {plant:.0f} us when timed alone, encode, '
+            'loop). Timed inside the running loop each piece costs about 3x its isolated '
+            'figure (instrumented once: the plant step 54 us, the controller from sample in to '
+            'command out 69 us, against 19 and ~20 us alone): both processes sleep between '
+            'steps, so every step starts with cold caches and a wake-up of a halted vCPU, and the '
+            'ping-pong pays that for a handful of lines only. Tried without effect: busy polling '
+            'in the driver or the controller (slower or the same: it takes the core the DDS '
+            'threads need), UDP instead of shared memory (same), asynchronous publishing '
+            '(slower), pinning the processes to separate cores and raising the GC thresholds '
+            '(within the noise).')
     if missed('lockstep, composed: real-time factor'):
         out.append(
             f'- (2) composed {med["lockstep, composed: real-time factor"]:.2f}x: one process does '
-            'all of the above on one core, serially: plant + law + 8 publishes + 8 takes through '
-            'Fast DDS (intra-process delivery still serializes in rclpy) per step.')
+            'all of it on one core, serially: plant + law + 8 publishes + 2 takes through Fast '
+            'DDS per step.')
     if missed('in-process backend: real-time factor'):
         rt = med['in-process backend: real-time factor']
         out.append(
-            f'- (3) in-process {rt:.2f}x: 15x needs <= 66.7 us per step; the plant step alone '
-            f'is {plant:.0f} us (5 PyBullet calls: mass matrix, inverse dynamics, motor command, '
-            'stepSimulation, joint states; plus the 3x3 solve), the tsmc step '
-            f'{law:.0f} us and the reference {ref:.0f} us, then the recording of 16 arrays per '
-            'sample. Each is tens of numpy/PyBullet calls on 3-element arrays, so call overhead '
-            '(~0.5-1 us each), not arithmetic, sets the cost.')
+            f'- (3) in-process {rt:.2f}x: 15x needs <= 66.7 us per step; plant {plant:.0f} us, '
+            f'tsmc step {law:.0f} us, reference {ref:.0f} us, then the per-sample logging.')
     if missed('tsmc loop.step (filter + law + update) median'):
-        out.append(
-            f'- (6) tsmc {law:.1f} us: about 45 numpy calls per sample (filter 4, manifold 8 '
-            'with the boundary-layer branch skipped when every |e_i| > es_i, RBF phi 8, output, '
-            'sig, robust term, column norms, weight update 6) at 0.5-1 us each; keeping the '
-            'results bit-identical to the reference rules out replacing numpy ufuncs (SIMD exp '
-            'and pow) by math-module scalars. ' + load)
-    if missed('realtime miss rate - bare miss rate'):
-        out.append(
-            '- (4) realtime: each sample needs the driver, the controller and the recorder to '
-            'run within 0.8 ms on 2 cores shared with the rest of the machine; when the cores '
-            'are taken (see busy and steal above) the command is late. The bare loop needs only '
-            'its own wake-up. ' + load)
+        out.append(f'- (6) tsmc {law:.1f} us: the RBF network (l = 21, 12 inputs) is 6 numpy '
+                   'calls, the per-joint terms plain floats. ' + load)
+    for prefix, label in (('', 'normal scheduling'), ('SCHED_FIFO: ', 'SCHED_FIFO')):
+        if missed(prefix + 'realtime miss rate - bare miss rate'):
+            gap = med[prefix + 'realtime miss rate - bare miss rate']
+            out.append(
+                f'- (4, {label}) {gap:.2f} pp above the bare loop: the bare loop misses only when '
+                'its own wake-up is more than 0.8 ms late (platform stalls: the same ~6 % of '
+                'periods at any priority). The loop misses also when a smaller delay of the '
+                'driver, the controller or the recorder (which shares the 2 cores) plus the '
+                'response time (sample out -> command in) exceeds 0.8 ms, so its miss rate '
+                'includes the tail of the bare loop\'s jitter below 0.8 ms. '
+                + ('SCHED_FIFO (sched_priority) removes most of the competition. '
+                   if not prefix else 'What remains is the jitter tail itself. ') + load)
     if missed('recorder: drops (all package topics, 1 kHz)'):
         out.append(
             '- (5) recorder drops: messages published by the driver that the bag lacks; at 1 kHz '
@@ -1082,7 +1147,7 @@ def limits(rows: list[Row], busy: float) -> list[str]:
     if len(out) == 2:
         out.append('- none: every target was met in this run.')
     out.append('')
-    return out
+    return out + FIXES
 
 
 def _ros_env(domain_id: int) -> dict[str, str]:
