@@ -469,6 +469,7 @@ class SimDriver(Node):
                     t0, k0 = time.perf_counter_ns(), plant.k
                 continue
             k = plant.k
+            skip = False                # realtime overrun: sample k is not published
             if realtime:
                 target = t0 + (k - k0) * P
                 self._spin_until(ex, target, until_command=False)  # late messages meanwhile
@@ -488,33 +489,27 @@ class SimDriver(Node):
                         self.counts['skipped_samples'] += 1
                         self._cmd_ready = False
                         self._late_ns, self._await_ns = self._epoch_ns + k * P, -1
-                        if k == last_k:
-                            break
-                        self._choose_command()
-                        first = False
-                        if not self._step_plant():
-                            rc = 1
-                            break
-                        continue
-            self._publish_sample()
-            now = time.perf_counter_ns()
-            if self._last_pub_ns:
-                dev = (now - self._last_pub_ns) - P
-                self._jit_n += 1
-                self._jit_sum += dev
-                self._jit_sq += dev * dev
-                if abs(dev) > self._jit_max:
-                    self._jit_max = abs(dev)
-            self._last_pub_ns = self._pub_ns = now
-            if realtime:
-                self._spin_until(ex, target + dl_ns)
-                if not self._cmd_ready:          # deadline passed: what comes now is late
-                    self._late_ns, self._await_ns = self._await_ns, -1
-            else:
-                self._wait_lockstep(ex, dp.startup_timeout if first else dp.lockstep_timeout)
-            if self._stop or self._reset_req:
-                continue
-            if k == last_k:                      # last sample published and answered
+                        skip = True
+            if not skip:
+                self._publish_sample()
+                now = time.perf_counter_ns()
+                if self._last_pub_ns:
+                    dev = (now - self._last_pub_ns) - P
+                    self._jit_n += 1
+                    self._jit_sum += dev
+                    self._jit_sq += dev * dev
+                    if abs(dev) > self._jit_max:
+                        self._jit_max = abs(dev)
+                self._last_pub_ns = self._pub_ns = now
+                if realtime:
+                    self._spin_until(ex, target + dl_ns)
+                    if not self._cmd_ready:          # deadline passed: what comes now is late
+                        self._late_ns, self._await_ns = self._await_ns, -1
+                else:
+                    self._wait_lockstep(ex, dp.startup_timeout if first else dp.lockstep_timeout)
+                if self._stop or self._reset_req:
+                    continue
+            if k == last_k:                      # last sample published (and answered) or skipped
                 break
             self._choose_command()
             first = False
