@@ -207,18 +207,17 @@ def merge_params(base: dict[str, Any], override: dict[str, Any]) -> dict[str, An
 # ---------------------------------------------------------------- laws
 
 
-class TSMC:
-    """Neural-network terminal sliding-mode controller (eq. 21-22).
+class _NeuralSlidingMode:
+    """The structure TSMC and LSMC share (eq. 21-22 with the manifold and exponent swapped):
 
-    u = W_hat^T phi(x) + K sig(S)^r + u0,  u0 = (sigma + sigma1) S / ||S||  (0 if S = 0),
+    u = W_hat^T phi(x) + K sig(S)^r + rho S / ||S||  (robust term 0 if S = 0),
     x = [q, q_dot, q_r_dot, q_r_ddot], W_hat_dot = Gamma phi(x) S^T.
     """
 
-    def __init__(self, params: TSMCParams, n: int = 3) -> None:
+    def __init__(self, params: TSMCParams | LSMCParams, n: int, r: float, rho: float) -> None:
         self.params, self.n = params, n
         self.net = RBFNetwork(params.rbf, n, params.Gamma)
-        self._rho = params.sigma + params.sigma1
-        self._K = params.K.tolist()
+        self._K, self._r, self._rho = params.K.tolist(), r, rho
 
     def reset(self) -> None:
         self.net.reset()
@@ -232,14 +231,15 @@ class TSMC:
             e.tolist(), e_dot.tolist(), ref.q_d_dot.tolist(), ref.q_d_ddot.tolist())
         phi = self.net.phi(q.tolist() + q_dot.tolist() + qr_dot + qr_ddot)   # phi(x)
         nn = self.net.output(phi)
-        r, rho = self.params.r, self._rho
+        r, rho = self._r, self._rho
         norm = math.hypot(*S)                                   # ||S||
         fb: list[float] = []
         robust: list[float] = []
         u: list[float] = []
         for K_i, S_i, nn_i in zip(self._K, S, nn.tolist()):
-            fb_i = K_i * math.copysign(abs(S_i) ** r, S_i)      # K sig(S)^r
-            u0_i = rho * S_i / norm if norm > 0.0 else 0.0      # (sigma + sigma1) S / ||S||
+            # K sig(S)^r; r = 1 (LSMC) gives K S exactly: |S|^1.0 is |S| in IEEE arithmetic.
+            fb_i = K_i * math.copysign(abs(S_i) ** r, S_i)
+            u0_i = rho * S_i / norm if norm > 0.0 else 0.0      # rho S / ||S||
             fb.append(fb_i)
             robust.append(u0_i)
             u.append(nn_i + fb_i + u0_i)
@@ -251,43 +251,22 @@ class TSMC:
         self.net.update(out.phi, out.S, T)
 
 
-class LSMC:
+class TSMC(_NeuralSlidingMode):
+    """Neural-network terminal sliding-mode controller (eq. 21-22).
+
+    u = W_hat^T phi(x) + K sig(S)^r + u0,  u0 = (sigma + sigma1) S / ||S||  (0 if S = 0),
+    x = [q, q_dot, q_r_dot, q_r_ddot], W_hat_dot = Gamma phi(x) S^T, S on the terminal manifold.
+    """
+
+    def __init__(self, params: TSMCParams, n: int = 3) -> None:
+        super().__init__(params, n, params.r, params.sigma + params.sigma1)
+
+
+class LSMC(_NeuralSlidingMode):
     """Linear SMC with RBF network: S = e_dot + Lambda e, u = W^T phi + K S + sigma S/||S||."""
 
     def __init__(self, params: LSMCParams, n: int = 3) -> None:
-        self.params, self.n = params, n
-        self.net = RBFNetwork(params.rbf, n, params.Gamma)
-        self._K = params.K.tolist()
-
-    def reset(self) -> None:
-        self.net.reset()
-
-    def compute(self, q: Array, q_dot: Array, ref: Reference) -> ControlOutput:
-        """Law of one sample; q, q_dot and the fields of ``ref`` are float arrays (n,)."""
-        e = ref.q_d - q
-        e_dot = ref.q_d_dot - q_dot
-        # S = e_dot + lambda(e), q_r_dot = q_d_dot + lambda(e), q_r_ddot = q_d_ddot + lambda' e_dot
-        S, qr_dot, qr_ddot = self.params.manifold.sliding_floats(
-            e.tolist(), e_dot.tolist(), ref.q_d_dot.tolist(), ref.q_d_ddot.tolist())
-        phi = self.net.phi(q.tolist() + q_dot.tolist() + qr_dot + qr_ddot)   # phi(x)
-        nn = self.net.output(phi)
-        sigma = self.params.sigma
-        norm = math.hypot(*S)                                   # ||S||
-        fb: list[float] = []
-        robust: list[float] = []
-        u: list[float] = []
-        for K_i, S_i, nn_i in zip(self._K, S, nn.tolist()):
-            fb_i = K_i * S_i                                    # K S
-            u0_i = sigma * S_i / norm if norm > 0.0 else 0.0    # sigma S / ||S||
-            fb.append(fb_i)
-            robust.append(u0_i)
-            u.append(nn_i + fb_i + u0_i)
-        # Positional, in field order: a dataclass __init__ with 10 keywords costs ~1 us more.
-        return ControlOutput(np.array(u), e, e_dot, np.array(S), nn, np.array(fb),
-                             np.array(robust), self.net.column_norms(), q_dot, phi)
-
-    def adapt(self, out: ControlOutput, T: float) -> None:
-        self.net.update(out.phi, out.S, T)
+        super().__init__(params, n, 1.0, params.sigma)
 
 
 class PD:
