@@ -272,6 +272,33 @@ def _finite(xs: Sequence[float]) -> bool:
     return all(map(math.isfinite, xs))
 
 
+class _StateArray:
+    """Read-only public state of :class:`ArmPlant`: an (n,) float array built from the list
+    ``_<name>_list`` on the first read after each step, and the same object until the next.
+
+    The step works on plain float lists (cheaper than numpy for n = 3); most samples read only
+    some of the arrays.
+    """
+
+    def __init__(self, doc: str) -> None:
+        self.__doc__ = doc
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name, self.list_attr, self.cache_attr = name, f'_{name}_list', f'_{name}_array'
+
+    def __get__(self, obj: object, objtype: type | None = None) -> Any:
+        if obj is None:
+            return self
+        a = getattr(obj, self.cache_attr)
+        if a is None:
+            a = np.array(getattr(obj, self.list_attr))
+            setattr(obj, self.cache_attr, a)
+        return a
+
+    def __set__(self, obj: object, value: object) -> None:
+        raise AttributeError(f'ArmPlant.{self.name} is read-only (set by step() and reset())')
+
+
 class ArmPlant:
     """The simulated arm with its drives and encoders, advanced one control period at a time.
 
@@ -409,45 +436,13 @@ class ArmPlant:
         self._q_array = self._q_dot_array = self._current_array = self._tau_joint_array = None
 
     # -- state (rebuilt as numpy arrays on the first read after each step) -------------------
-    @property
-    def q(self) -> Vec:
-        """Joint positions q_k (rad, (n,)), ground truth."""
-        a = self._q_array
-        if a is None:
-            a = self._q_array = np.array(self._q_list)
-        return a
-
-    @property
-    def q_dot(self) -> Vec:
-        """Joint velocities q_dot_k (rad/s, (n,)), ground truth."""
-        a = self._q_dot_array
-        if a is None:
-            a = self._q_dot_array = np.array(self._q_dot_list)
-        return a
-
-    @property
-    def q_ddot(self) -> Vec:
-        """Acceleration of the last physics substep (rad/s^2, (n,)); 0 after a reset."""
-        a = self._q_ddot_array
-        if a is None:
-            a = self._q_ddot_array = np.array(self._q_ddot_list)
-        return a
-
-    @property
-    def current(self) -> Vec:
-        """Armature current applied over the last period, after clamp and lag (A, (n,))."""
-        a = self._current_array
-        if a is None:
-            a = self._current_array = np.array(self._current_list)
-        return a
-
-    @property
-    def tau_joint(self) -> Vec:
-        """Motor torque at the joint G Kt i for that current (N m, (n,))."""
-        a = self._tau_joint_array
-        if a is None:
-            a = self._tau_joint_array = np.array(self._tau_joint_list)
-        return a
+    q = _StateArray('Joint positions q_k (rad, (n,)), ground truth.')
+    q_dot = _StateArray('Joint velocities q_dot_k (rad/s, (n,)), ground truth.')
+    q_ddot = _StateArray('Acceleration of the last physics substep (rad/s^2, (n,)); 0 after a '
+                         'reset.')
+    current = _StateArray('Armature current applied over the last period, after clamp and lag '
+                          '(A, (n,)).')
+    tau_joint = _StateArray('Motor torque at the joint G Kt i for that current (N m, (n,)).')
 
     def close(self) -> None:
         """Disconnect from PyBullet (idempotent)."""
