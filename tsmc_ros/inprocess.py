@@ -56,6 +56,23 @@ class RunData:
         return self.stamp_ns * 1e-9
 
 
+_FIELDS = ('y', 'q', 'q_dot', 'q_d', 'q_d_dot', 'q_d_ddot', 'e', 'e_dot', 'S', 'nn',
+           'feedback', 'robust', 'w_norm', 'u', 'current', 'tau')
+_BLOCK = 1000       # samples logged as tuples before they are stacked into the arrays
+
+
+def _stack(rec: dict[str, Array], k0: int, log: list[tuple[Any, ...]], zero: Array) -> None:
+    """Write the logged samples k0 .. k0 + len(log) - 1 into the rows of ``rec``."""
+    rows = slice(k0, k0 + len(log))
+    for i, key in enumerate(('y', 'q', 'q_dot', 'tau', 'current')):
+        rec[key][rows] = [row[i] for row in log]
+    for key in ('q_d', 'q_d_dot', 'q_d_ddot'):
+        rec[key][rows] = [zero if row[5] is None else getattr(row[5], key) for row in log]
+    for key in ('e', 'e_dot', 'S', 'nn', 'feedback', 'robust', 'w_norm'):
+        rec[key][rows] = [zero if row[6] is None else getattr(row[6], key) for row in log]
+    rec['u'][rows] = [row[7] for row in log]
+
+
 def run(controller_type: str, duration: float, *, plant_params: PlantParams | None = None,
         controller_params: dict[str, Any] | None = None, seed: int = 0,
         reference: str = 'paper',
@@ -72,8 +89,10 @@ def run(controller_type: str, duration: float, *, plant_params: PlantParams | No
     manager = ReferenceManager(n, reference)
     stamps = np.arange(steps, dtype=np.int64) * period_ns
     zero = np.zeros(n)
-    # Per sample one tuple of references to that sample's (fresh) arrays; stacked once at the
-    # end. Writing 16 numpy rows per sample cost more than the law.
+    rec: dict[str, Array] = {k: np.zeros((steps, n)) for k in _FIELDS}
+    # Per sample one tuple of references to that sample's (fresh) arrays, stacked into ``rec``
+    # every _BLOCK samples: writing 16 numpy rows per sample cost more than the law, and a log
+    # of the whole run would hold ~3 KB per sample.
     log: list[tuple[Any, ...]] = []
     t_wall = time.perf_counter()
     with ArmPlant(pp, seed=seed) as plant:
@@ -85,21 +104,14 @@ def run(controller_type: str, duration: float, *, plant_params: PlantParams | No
             u = zero if out is None else out.u
             # tau and current as published with sample k: over the previous period
             log.append((y, plant.q, plant.q_dot, plant.tau_joint, plant.current, sp, out, u))
+            if len(log) == _BLOCK or k + 1 == steps:
+                _stack(rec, k + 1 - len(log), log, zero)
+                log.clear()
             if k + 1 < steps:
                 plant.step(u)
             if progress is not None and k % 1000 == 0:
                 progress(s_ns * 1e-9)
         sat = plant.saturation_count
-    rec: dict[str, Array] = {}
-    for i, key in enumerate(('y', 'q', 'q_dot', 'tau', 'current')):
-        rec[key] = np.array([row[i] for row in log], dtype=float).reshape(steps, n)
-    for key in ('q_d', 'q_d_dot', 'q_d_ddot'):
-        rec[key] = np.array([zero if row[5] is None else getattr(row[5], key) for row in log],
-                            dtype=float).reshape(steps, n)
-    for key in ('e', 'e_dot', 'S', 'nn', 'feedback', 'robust', 'w_norm'):
-        rec[key] = np.array([zero if row[6] is None else getattr(row[6], key) for row in log],
-                            dtype=float).reshape(steps, n)
-    rec['u'] = np.array([row[7] for row in log], dtype=float).reshape(steps, n)
     wall = time.perf_counter() - t_wall          # the stacking included
     return RunData(controller_type=controller_type, stamp_ns=stamps, wall_time=wall,
                    saturation_count=sat, **rec)
