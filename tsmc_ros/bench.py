@@ -1057,21 +1057,22 @@ FIXES = [
     'Profiles: py-spy 0.4 (`record --native`, from PyPI in a separate venv, not a dependency), '
     '`perf record -g` over both node processes, cProfile for the in-process loop. Medians of '
     '`tsmc bench --repeat 3` on this VM, before (2026-12-13 19:09 UTC) -> after (range of the '
-    'medians of three runs, 20:16, 20:34 and 21:03 UTC; the spread is this shared machine\'s):',
+    'medians of four runs, 20:16 to 21:23 UTC; the spread is this shared machine\'s):',
     '',
     '- rclpy message objects on the 1 kHz topics: creating a JointState in Python and converting '
     'it to C and back (`convert_from_py` / `convert_to_py`) cost more than Fast DDS itself. The '
     'nodes now publish bytes and take `raw=True` subscriptions through `tsmc_ros/cdr.py` (one '
     'precompiled `struct.Struct` per layout, byte-identical to rclpy\'s serialization): '
-    'lockstep across processes 1327 -> 2108-2220 steps/s, composed 3.0x -> 5.9-6.8x.',
+    'lockstep across processes 1327 -> 2108-2220 steps/s, composed 3.0x -> 5.9-6.9x.',
     '- `ArmPlant.step`: numpy on 3-element arrays, `np.array` of PyBullet tuples and back: '
-    'per-joint float arithmetic and a cofactor solve, 41 -> 18.4-18.5 us.',
+    'per-joint float arithmetic and a cofactor solve, 41 -> 18.4-18.8 us.',
     '- `ControlLoop.step` (tsmc): ~45 numpy calls per sample: per-joint floats for the manifold, '
     'sig, robust term and filter; phi as one matrix-vector product; the weight update as one '
-    'BLAS rank-1 update; 30 -> 14.1-14.3 us (results equal to 1e-15).',
-    '- the paper reference per sample: scalar `math.sin`/`cos`, 5.6 -> 3.2-3.3 us.',
-    '- the in-process backend wrote 16 numpy rows per sample; it now logs one tuple and stacks at '
-    'the end: 9.7x -> 15.1-19.5x real time (17-21x on a quiet machine).',
+    'BLAS rank-1 update; 30 -> 14.1-14.6 us (results equal to 1e-15).',
+    '- the paper reference per sample: scalar `math.sin`/`cos`, 5.6 -> 3.2-3.4 us.',
+    '- the in-process backend wrote 16 numpy rows per sample; it now logs one tuple per sample '
+    'and stacks them every 1000 samples: 9.7x -> 15.1-19.5x real time (17-21x on a quiet '
+    'machine).',
     '- realtime: a `sched_priority` parameter (SCHED_FIFO) for driver and controller; the '
     'deadline-miss rate above the bare loop went 42 pp -> 8.0-10.8 pp (normal scheduling, from '
     'the cheaper loop) and 1.4-5.2 pp with SCHED_FIFO (single repetitions 0.56-6.1 pp).', '']
