@@ -843,6 +843,15 @@ class Bench:
             # ping-pong measured before and after the loops; the better of the two
             return max(rep[key]['rate'], rep[key + '2']['rate'])
 
+        def jitter_rows(key: str, rate_label: str, label: str) -> list[Row]:
+            # achieved rate and period jitter p50 / p99 / max of the run stored under ``key``
+            def j(q: str) -> list[float]:
+                return col(lambda r: r[key]['jitter'][q])
+            return [Row('4', f'{rate_label}: achieved rate', 'Hz', j('rate'), fmt='.1f'),
+                    Row('4', f'{label}: period jitter p50', 'us', j('p50'), fmt='.1f'),
+                    Row('4', f'{label}: period jitter p99', 'us', j('p99'), fmt='.0f'),
+                    Row('4', f'{label}: period jitter max', 'us', j('max'), fmt='.0f')]
+
         rows = [
             Row('1', 'lockstep, separate processes', 'steps/s', col(lambda r: r['lockstep']['rate']),
                 fmt='.0f'),
@@ -875,25 +884,11 @@ class Bench:
             Row('3', 'in-process backend: real-time factor', 'x',
                 col(lambda r: r['inprocess']['rate'] * PERIOD_NS * 1e-9), '>= 15',
                 lambda v: v >= 15.0, '.2f'),
-            Row('4', 'realtime 1 kHz + recorder: achieved rate', 'Hz',
-                col(lambda r: r['realtime']['jitter']['rate']), fmt='.1f'),
-            Row('4', 'realtime: period jitter p50', 'us',
-                col(lambda r: r['realtime']['jitter']['p50']), fmt='.1f'),
-            Row('4', 'realtime: period jitter p99', 'us',
-                col(lambda r: r['realtime']['jitter']['p99']), fmt='.0f'),
-            Row('4', 'realtime: period jitter max', 'us',
-                col(lambda r: r['realtime']['jitter']['max']), fmt='.0f'),
+            *jitter_rows('realtime', 'realtime 1 kHz + recorder', 'realtime'),
             Row('4', 'realtime: deadline-miss rate', '%',
                 col(lambda r: 100 * r['realtime']['miss_rate']), '<= bare + 1 pp',
                 None, '.3f'),
-            Row('4', 'ceiling: bare deadline loop: achieved rate', 'Hz',
-                col(lambda r: r['bare']['jitter']['rate']), fmt='.1f'),
-            Row('4', 'bare loop: period jitter p50', 'us',
-                col(lambda r: r['bare']['jitter']['p50']), fmt='.1f'),
-            Row('4', 'bare loop: period jitter p99', 'us',
-                col(lambda r: r['bare']['jitter']['p99']), fmt='.0f'),
-            Row('4', 'bare loop: period jitter max', 'us',
-                col(lambda r: r['bare']['jitter']['max']), fmt='.0f'),
+            *jitter_rows('bare', 'ceiling: bare deadline loop', 'bare loop'),
             Row('4', 'bare loop: miss rate', '%', col(lambda r: 100 * r['bare']['miss_rate']),
                 fmt='.3f'),
             Row('4', 'realtime miss rate - bare miss rate', 'pp',
