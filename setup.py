@@ -14,31 +14,31 @@ VERSION = '0.1.0'
 # bin/ when pip-installed; `tsmc` is the umbrella with one subcommand per executable.
 EXECUTABLES = {
     'tsmc': 'tsmc_ros.cli:main',
-    'sim_driver': 'sim_driver.driver_node:main',
-    'controller': 'tsmc_ros.controller_node:main',
-    'recorder': 'tsmc_ros.recorder:main',
-    'replay': 'tsmc_ros.replay:main',
-    'metrics': 'tsmc_ros.metrics_cli:main',
-    'experiment': 'tsmc_ros.experiment:main',
-    'composed': 'tsmc_ros.composed:main',
-    'bench': 'tsmc_ros.bench:main',
-    'viz': 'tsmc_ros.viz:main',
-    'campaign': 'tsmc_ros.campaign.cli:main',
-    'tune': 'tsmc_ros.tuning.tune:main',
-    'verdict': 'tsmc_ros.tuning.verdict:main',
+    'sim_driver': 'tsmc_ros.nodes.sim_driver:main',
+    'controller': 'tsmc_ros.nodes.controller:main',
+    'recorder': 'tsmc_ros.nodes.recorder:main',
+    'replay': 'tsmc_ros.nodes.replay:main',
+    'metrics': 'tsmc_ros.tools.metrics_cli:main',
+    'experiment': 'tsmc_ros.tools.experiment:main',
+    'composed': 'tsmc_ros.nodes.composed:main',
+    'bench': 'tsmc_ros.tools.bench.suite:main',
+    'viz': 'tsmc_ros.nodes.viz:main',
+    'campaign': 'tsmc_ros.tools.campaign.cli:main',
+    'tune': 'tsmc_ros.tools.tuning.tune:main',
+    'verdict': 'tsmc_ros.tools.tuning.verdict:main',
 }
 
 setup(
     name=PACKAGE,
     version=VERSION,
     packages=find_packages(exclude=['test', 'test.*']),
-    package_data={'sim_driver': ['urdf/*.urdf']},
+    package_data={'tsmc_ros.sim': ['urdf/*.urdf']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml'))),
         ('share/' + PACKAGE + '/config/campaigns', sorted(glob('config/campaigns/*.yaml'))),
-        ('share/' + PACKAGE + '/urdf', sorted(glob('sim_driver/urdf/*.urdf'))),
+        ('share/' + PACKAGE + '/urdf', sorted(glob('tsmc_ros/sim/urdf/*.urdf'))),
         ('share/' + PACKAGE + '/launch', sorted(glob('launch/*.launch.py'))),
         ('share/' + PACKAGE + '/foxglove', sorted(glob('foxglove/*.json'))),
     ],
@@ -50,7 +50,7 @@ setup(
         'PyYAML>=6',
         'pybullet>=3.2.5',
         'mcap>=1.1',
-        'lz4',          # MCAP chunk codecs: tsmc_ros.bag decompresses chunks itself
+        'lz4',          # MCAP chunk codecs: tsmc_ros.io.bag decompresses chunks itself
         'zstandard',
         'matplotlib>=3.7',
         'pillow>=9',                    # arm animation GIFs (matplotlib needs it too)

@@ -1,4 +1,4 @@
-# tsmc recorder (tsmc_ros/recorder.py). Load with: tsmc recorder --ros-args --params-file config/recorder.yaml
+# tsmc recorder (tsmc_ros/nodes/recorder.py). Load with: tsmc recorder --ros-args --params-file config/recorder.yaml
 tsmc_recorder:
   ros__parameters:
     output: ''             # bag directory; '' = tsmc_<date>-<time> in the working directory (or --output DIR)

@@ -1,6 +1,6 @@
 # sim_driver: the simulated test bed of SPEC sections 2-3 (PyBullet arm, DC-motor drives through
 # harmonic drives, encoders). Load with `--ros-args --params-file config/sim_driver.yaml`; the
-# in-process experiment reads the same file through sim_driver.plant.PlantParams.default().
+# in-process experiment reads the same file through tsmc_ros.sim.plant.PlantParams.default().
 # Per-joint values are listed joint1..joint3 (order of joint_names); a scalar means all joints.
 sim_driver:
   ros__parameters:
@@ -24,7 +24,7 @@ sim_driver:
                                 # root or CAP_SYS_NICE; fewer realtime misses); 0 = normal
     tf_rate: 50.0               # Hz of the driver's own /tf where tf2_msgs exists (full ROS); 0 = off
     # --- plant: arm ------------------------------------------------------------------------
-    urdf: ''                    # '' = shipped sim_driver/urdf/tsmc_arm.urdf
+    urdf: ''                    # '' = shipped tsmc_ros/sim/urdf/tsmc_arm.urdf
     joint_names: [joint1, joint2, joint3]
     physics_dt: 0.001           # physics step (s); 1/rate must be an integer multiple of it
     gravity: 9.81               # m/s^2

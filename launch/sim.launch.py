@@ -24,8 +24,8 @@ from launch.events.process import ProcessIO
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from tsmc_ros.experiment import CONTROLLER_TOPICS
-from tsmc_ros.recorder import MATCHED_TEXT
+from tsmc_ros.tools.experiment import CONTROLLER_TOPICS
+from tsmc_ros.nodes.recorder import MATCHED_TEXT
 
 PACKAGE = 'tsmc_ros'
 

@@ -21,7 +21,8 @@ import numpy as np
 import pytest
 
 from conftest import tsmc_cmd
-from tsmc_ros import bag, cdr, topics
+from tsmc_ros.io import bag, cdr
+from tsmc_ros import topics
 from tsmc_ros.core.trajectory import paper_reference
 
 MS = 1_000_000
@@ -216,7 +217,7 @@ def test_malformed_trajectories_are_rejected_counted_and_harmless(
 def test_malformed_commands_and_a_flood_are_rejected_counted_and_change_nothing(
         tmp_path: Path, ros_env: dict[str, str], ros_context: Any) -> None:
     from sensor_msgs.msg import JointState
-    from sim_driver.plant import ArmPlant, PlantParams
+    from tsmc_ros.sim.plant import ArmPlant, PlantParams
 
     K = 250
     log = tmp_path / 'driver.log'
@@ -441,7 +442,7 @@ def _bad_files(tmp: Path) -> dict[str, tuple[Path, str]]:
 
 def test_broken_files_give_clear_errors_in_metrics(tmp_path: Path,
                                                    capsys: pytest.CaptureFixture[str]) -> None:
-    from tsmc_ros.metrics_cli import main
+    from tsmc_ros.tools.metrics_cli import main
     files = _bad_files(tmp_path)
     for name, (path, text) in files.items():
         rc = main([str(path), '--out', str(tmp_path / 'out'), '--no-figures', '--quiet'])

@@ -12,7 +12,9 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from tsmc_ros import bag, topics
+from tsmc_ros.io import bag
+
+from tsmc_ros import topics
 from tsmc_ros.errors import BagError
 
 J = list(topics.JOINT_NAMES)

@@ -20,9 +20,9 @@ import psutil
 import pytest
 
 from conftest import tsmc_cmd
-from tsmc_ros import inprocess
-from tsmc_ros.campaign.resolve import resolve_run
-from tsmc_ros.campaign.spec import load_spec
+from tsmc_ros.tools import inprocess
+from tsmc_ros.tools.campaign.resolve import resolve_run
+from tsmc_ros.tools.campaign.spec import load_spec
 
 SPEC_A = """\
 name: equal

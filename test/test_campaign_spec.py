@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from conftest import tsmc_cmd
-from tsmc_ros.campaign import cli
-from tsmc_ros.campaign.resolve import parse_sets, resolve_run
-from tsmc_ros.campaign.spec import load_spec, spec_from_dict
+from tsmc_ros.tools.campaign import cli
+from tsmc_ros.tools.campaign.resolve import parse_sets, resolve_run
+from tsmc_ros.tools.campaign.spec import load_spec, spec_from_dict
 from tsmc_ros.errors import SpecError
 
 GOOD = """\
@@ -225,10 +225,10 @@ def test_store_rows_csv_and_report_statistics(campaign: tuple[Path, Path]) -> No
 
 def test_experiment_set_goes_through_the_resolver_and_into_the_bag_metadata(
         tmp_path: Path) -> None:
-    from tsmc_ros.bag import read_info
-    from tsmc_ros.campaign.resolve import resolve_params
-    from tsmc_ros.campaign.runner import run_indices
-    from tsmc_ros.metrics_cli import load_run
+    from tsmc_ros.io.bag import read_info
+    from tsmc_ros.tools.campaign.resolve import resolve_params
+    from tsmc_ros.tools.campaign.runner import run_indices
+    from tsmc_ros.tools.metrics_cli import load_run
 
     out = tmp_path / 'exp'
     res = subprocess.run(tsmc_cmd('experiment', '--backend', 'inprocess', '--duration', '0.4',
@@ -261,8 +261,8 @@ def test_pure_campaign_modules_import_neither_ros_nor_dask() -> None:
     import sys
     code = ('import sys, importlib\n'
             'for m in ("spec", "resolve", "runner", "store", "report", "cli"):\n'
-            '    importlib.import_module("tsmc_ros.campaign." + m)\n'
-            'from tsmc_ros.campaign import cli, spec\n'
+            '    importlib.import_module("tsmc_ros.tools.campaign." + m)\n'
+            'from tsmc_ros.tools.campaign import cli, spec\n'
             'cli.build_runs(spec.spec_from_dict({"name": "x", "duration": 1.0, '
             '"controllers": ["tsmc"]}))\n'
             'print(sorted(k for k in sys.modules if k.split(".")[0] in '
@@ -273,7 +273,7 @@ def test_pure_campaign_modules_import_neither_ros_nor_dask() -> None:
 
 
 def test_bench_rewrite_keeps_the_campaigns_section(tmp_path: Path) -> None:
-    from tsmc_ros.bench_campaign import SECTION, with_section, write_section
+    from tsmc_ros.tools.bench.campaign import SECTION, with_section, write_section
 
     f = tmp_path / 'BENCHMARKS.md'
     f.write_text('# old bench\n\nrows\n')

@@ -8,7 +8,7 @@ import random
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from tsmc_ros import cdr
+from tsmc_ros.io import cdr
 from tsmc_ros.errors import MessageError
 
 J = ('joint1', 'joint2', 'joint3')

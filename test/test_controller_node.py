@@ -505,7 +505,7 @@ def test_undecodable_states_are_counted_and_answered_by_nothing(
         rig_factory: Callable[..., Rig]) -> None:
     # The controller takes /joint_states as CDR bytes and decodes them itself: garbage on the
     # topic is counted and logged once, and the loop goes on as if it had not been sent.
-    from tsmc_ros import cdr
+    from tsmc_ros.io import cdr
 
     rig = rig_factory('controller_type:=tsmc')
     loop = make_control_loop('tsmc', default_params('tsmc'), joint_count=3, period=1e-3)

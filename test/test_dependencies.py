@@ -24,7 +24,7 @@ from conftest import ROOT
 
 KEYS_FILE = ROOT / 'test' / 'data' / 'rosdep_keys_jazzy.txt'
 GUIDE = ROOT / 'docs' / 'ROS_INSTALL.md'
-OWN = {'tsmc_ros', 'sim_driver'}
+OWN = {'tsmc_ros'}
 
 
 @dataclass(frozen=True)

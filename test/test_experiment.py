@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from conftest import start, tsmc_cmd
-from tsmc_ros import inprocess, topics
-from tsmc_ros.bag import read_info, read_joint_states
+from tsmc_ros.tools import inprocess
+from tsmc_ros import topics
+from tsmc_ros.io.bag import read_info, read_joint_states
 
 DURATION = 3.0
 CONTROLLERS = ('tsmc', 'pd', 'lsmc')

@@ -17,12 +17,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from sim_driver.plant import PlantParams
-from tsmc_ros import bench_fastrun, inprocess
+from tsmc_ros.sim.plant import PlantParams
+from tsmc_ros.tools.bench import fastrun as bench_fastrun
+from tsmc_ros.tools import inprocess
 from tsmc_ros.core import metrics
 from tsmc_ros.core.controllers import default_params, make_control_loop
 from tsmc_ros.errors import ParameterError, PlantDivergedError, TrajectoryError
-from tsmc_ros.metrics_cli import load_run
+from tsmc_ros.tools.metrics_cli import load_run
 
 BASE = PlantParams.default()
 DURATION = 2.5      # s: the final 2 s window is a strict part of the run

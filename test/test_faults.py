@@ -426,7 +426,7 @@ def test_recorder_signal_with_a_backlog_loses_nothing(tmp_path: Path, ros_env: d
 def _bag_contents(bag_dir: Path) -> dict[str, dict[int, bytes]]:
     """topic -> {header stamp: CDR bytes} for the deterministic topics; a stamp republished
     (lockstep retry) must carry the same bytes."""
-    from tsmc_ros.bag import header_stamp_ns, iter_raw
+    from tsmc_ros.io.bag import header_stamp_ns, iter_raw
     out: dict[str, dict[int, bytes]] = {}
     for m in iter_raw(bag_dir):
         if m.topic == topics.DIAGNOSTICS:       # wall-clock loop statistics: not deterministic

@@ -91,7 +91,7 @@ def test_launch_arguments_are_declared_used_and_valid() -> None:
             assert kw['default_value'] in kw['choices'], name
     controllers = module_constant(ROOT / 'tsmc_ros' / 'core' / 'controllers.py', 'CONTROLLER_TYPES')
     assert tuple(args['controller_type']['choices']) == controllers
-    modes = module_constant(ROOT / 'sim_driver' / 'driver_node.py', 'MODES')
+    modes = module_constant(ROOT / 'tsmc_ros' / 'nodes' / 'sim_driver.py', 'MODES')
     assert tuple(args['mode']['choices']) == modes
     # the defaults are the config files' defaults
     cfg = config_params()
@@ -160,7 +160,7 @@ def test_launch_imports_are_declared_and_exist() -> None:
 
 def test_driver_start_waits_for_the_recorder_text_the_recorder_prints() -> None:
     """The launch file formats the recorder's MATCHED_TEXT with topic= and n=."""
-    text = module_constant(ROOT / 'tsmc_ros' / 'recorder.py', 'MATCHED_TEXT')
+    text = module_constant(ROOT / 'tsmc_ros' / 'nodes' / 'recorder.py', 'MATCHED_TEXT')
     fields = {f for _, f, _, _ in string.Formatter().parse(text) if f}
     assert fields == {'topic', 'n'}
     fmt = [c for c in calls('format') if getattr(c.func.value, 'id', None) == 'MATCHED_TEXT']

@@ -8,10 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tsmc_ros import bag, topics
+from tsmc_ros.io import bag
+
+from tsmc_ros import topics
 from tsmc_ros.core import metrics
 from tsmc_ros.errors import BagError
-from tsmc_ros.metrics_cli import compute_and_write, main
+from tsmc_ros.tools.metrics_cli import compute_and_write, main
 
 J = list(topics.JOINT_NAMES)
 

@@ -27,7 +27,7 @@ from mcap.reader import make_reader
 
 from conftest import _next_domain, tsmc_cmd
 from tsmc_ros import topics
-from tsmc_ros.loss import LossLedger, summary_text
+from tsmc_ros.io.loss import LossLedger, summary_text
 
 MS = 1_000_000
 RUNS = 10
@@ -119,7 +119,7 @@ def test_diagnostic_array_encoder_matches_rclpy() -> None:
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rclpy.serialization import deserialize_message, serialize_message
 
-    from tsmc_ros.cdr import encode_diagnostic_array
+    from tsmc_ros.io.cdr import encode_diagnostic_array
     st = [(1, 'sim_driver: loop', 'finished: running', 'tsmc_arm_sim',
            [('published /joint_states', '2001'), ('final', 'True'), ('é', '')]),
           (0, 'x', '', '', [])]
@@ -403,7 +403,7 @@ def test_inprocess_bag_has_the_ros_bags_topics_types_and_fields(
     from mcap_ros2.decoder import DecoderFactory
     from rosbags.highlevel import AnyReader
 
-    from tsmc_ros import inprocess
+    from tsmc_ros.tools import inprocess
     ros_bag, _, _ = composed_bag
     ip_bag = inprocess.write_bag(tmp_path / 'ip', inprocess.run('tsmc', DURATION), {})
     with AnyReader([ros_bag]) as a, AnyReader([ip_bag]) as b:

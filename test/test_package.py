@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import stat
 import subprocess
@@ -60,7 +61,7 @@ def test_colcon_install_layout_for_ros2_run(colcon_ws: Path) -> None:
 def test_colcon_executables_run_and_find_installed_config(colcon_ws: Path) -> None:
     res = sourced(colcon_ws, 'install/tsmc_ros/lib/tsmc_ros/tsmc --help')
     assert res.returncode == 0 and 'sim-driver' in res.stdout, res.stdout + res.stderr
-    res = sourced(colcon_ws, f'{sys.executable} -c "import tsmc_ros.config as c; '
+    res = sourced(colcon_ws, f'{sys.executable} -c "import tsmc_ros.io.config as c; '
                   "print(c.config_dir()); print(c.load_params(c.config_path('tsmc'))"
                   "['controller_type'])\"")
     assert res.returncode == 0, res.stderr
@@ -88,11 +89,15 @@ def test_console_scripts_installed_in_venv() -> None:
         assert (bindir / exe).exists(), f'{exe} missing from {bindir}: reinstall with pip'
 
 
-def test_core_imports_no_rclpy() -> None:
-    """The numerical core and the plant model are pure: importing them loads no ROS module."""
-    code = ('import sys, importlib, pkgutil, tsmc_ros.core as c\n'
-            'mods = [m.name for m in pkgutil.iter_modules(c.__path__, "tsmc_ros.core.")]\n'
-            'mods += ["sim_driver.plant", "tsmc_ros.config", "tsmc_ros.topics", "tsmc_ros.errors"]\n'
+PURE_FOLDERS = ('core', 'sim', 'io')      # the layers below the nodes: no ROS, ever
+
+
+def test_pure_folders_import_no_ros() -> None:
+    """Everything in tsmc_ros/core, sim and io imports without loading a ROS module."""
+    code = ('import sys, importlib, pkgutil, tsmc_ros\n'
+            f'mods = [m.name for f in {PURE_FOLDERS!r} for m in pkgutil.iter_modules('
+            '[tsmc_ros.__path__[0] + "/" + f], f"tsmc_ros.{f}.")]\n'
+            'mods += ["tsmc_ros.topics", "tsmc_ros.errors"]\n'
             'for m in mods: importlib.import_module(m)\n'
             'bad = sorted(k for k in sys.modules if k.split(".")[0] in '
             '("rclpy", "sensor_msgs", "std_msgs", "rosidl_runtime_py", "builtin_interfaces"))\n'
@@ -100,4 +105,15 @@ def test_core_imports_no_rclpy() -> None:
     res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr
     count, bad = res.stdout.split(' ', 1)
-    assert int(count) >= 8 and bad.strip() == '[]', res.stdout
+    assert int(count) >= 16 and bad.strip() == '[]', res.stdout
+
+
+def test_rclpy_is_imported_only_where_nodes_are_built() -> None:
+    """The tree shows the layers: rclpy appears in nodes/ and in the tools that start nodes."""
+    allowed = {'nodes', 'tools/experiment.py', 'tools/bench'}
+    pkg = ROOT / 'tsmc_ros'
+    users = sorted(str(p.relative_to(pkg)) for p in pkg.rglob('*.py')
+                   if re.search(r'^\s*(import rclpy|from rclpy)', p.read_text(), re.M))
+    assert users, 'no module imports rclpy: the search is broken'
+    assert [u for u in users if not any(u == a or u.startswith(a + '/') for a in allowed)] == []
+    assert any(u.startswith('nodes/') for u in users)

@@ -16,9 +16,10 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
 from conftest import start, tsmc_cmd
-from sim_driver.kinematics import SHIPPED_URDF
+from tsmc_ros.sim.kinematics import SHIPPED_URDF
 from tf_check import check_bag
-from tsmc_ros import bag, topics
+from tsmc_ros.io import bag
+from tsmc_ros import topics
 
 J = list(topics.JOINT_NAMES)
 READY = 'tsmc_recorder: ready, recording'

@@ -7,7 +7,8 @@ from pathlib import Path
 from typing import Any
 
 from conftest import start, tsmc_cmd
-from tsmc_ros import bag, topics
+from tsmc_ros.io import bag
+from tsmc_ros import topics
 
 J = list(topics.JOINT_NAMES)
 

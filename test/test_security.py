@@ -159,7 +159,7 @@ def test_run_environment_forces_loopback_whatever_the_caller_has(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """The environment ``tsmc experiment`` gives its children: LOCALHOST and the run's domain
     even when the caller's shell says otherwise, and no static peers."""
-    from tsmc_ros.experiment import ros_env
+    from tsmc_ros.tools.experiment import ros_env
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')
     monkeypatch.setenv('ROS_STATIC_PEERS', '192.0.2.1')
     monkeypatch.setenv('ROS_DOMAIN_ID', '3')

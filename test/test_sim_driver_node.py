@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from conftest import start, tsmc_cmd
-from sim_driver.plant import ArmPlant, PlantParams
+from tsmc_ros.sim.plant import ArmPlant, PlantParams
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
@@ -23,7 +23,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from tsmc_ros import topics
-from tsmc_ros.config import config_path
+from tsmc_ros.io.config import config_path
 
 NAMES = ['joint1', 'joint2', 'joint3']
 QOS = QoSProfile(depth=topics.DEPTH_1KHZ, reliability=ReliabilityPolicy.RELIABLE)

@@ -39,9 +39,9 @@ Table = dict[str, list[dict[str, float]]]
 @lru_cache(maxsize=1)
 def compute() -> tuple[Table, dict[str, object]]:
     """Table I of the in-process run of each controller, and the runs (for the comparisons)."""
-    from tsmc_ros import inprocess
+    from tsmc_ros.tools import inprocess
     from tsmc_ros.core import metrics
-    from tsmc_ros.experiment import DEFAULT_DURATION
+    from tsmc_ros.tools.experiment import DEFAULT_DURATION
 
     table: Table = {}
     runs: dict[str, object] = {}

@@ -19,14 +19,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim_driver.plant import PlantParams
-from tsmc_ros import inprocess
-from tsmc_ros.config import unflatten
+from tsmc_ros.sim.plant import PlantParams
+from tsmc_ros.tools import inprocess
+from tsmc_ros.io.config import unflatten
 from tsmc_ros.core import metrics
-from tsmc_ros.campaign.resolve import parse_sets
-from tsmc_ros.config import flatten
+from tsmc_ros.tools.campaign.resolve import parse_sets
+from tsmc_ros.io.config import flatten
 from tsmc_ros.core.controllers import default_params
-from tsmc_ros.tuning import tune, verdict
+from tsmc_ros.tools.tuning import tune, verdict
 
 ROOT = Path(__file__).resolve().parent.parent
 TUNE_SPEC = str(ROOT / 'config' / 'campaigns' / 'tune.yaml')
@@ -73,7 +73,7 @@ def test_outputs_and_rerun_identical(tuned: Path, tmp_path: Path) -> None:
         # The --set lines of tsmc experiment, through the campaign's own parser.
         assert parse_sets(lines, (c,)) == {f'controller.{k}': v for k, v in best[c].items()}
     # The params file loads as a law file that the controller core accepts.
-    from tsmc_ros.config import load_params
+    from tsmc_ros.io.config import load_params
     from tsmc_ros.core.controllers import make_control_loop
     p = load_params(tuned / 'params' / 'tsmc.yaml', 'tsmc_controller')
     assert p.pop('controller_type') == 'tsmc' and p['rbf']['width'] == best['tsmc']['rbf.width']
@@ -232,7 +232,7 @@ def test_shipped_specs_pin_the_hand_set_design() -> None:
     """The shipped specs resolve the same runs whatever config/<type>.yaml ships: the verdict's
     default design is the hand-set one, a tuned design's values override the spec's fixed keys,
     and the tuning's trial 0 and input scales start from the hand-set design."""
-    from tsmc_ros.tuning.spec import load_spec
+    from tsmc_ros.tools.tuning.spec import load_spec
     vspec = load_spec(VERDICT_SPEC, 'verdict').replace_campaign(seeds=(0,))
     tsmc_tuned = {'rbf.width': 1.8086, 'rbf.input_min': [-2.8785, -3.306, -4.656, -33.63],
                   'rbf.input_max': [2.8785, 3.306, 4.656, 33.63],

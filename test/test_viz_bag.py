@@ -9,9 +9,11 @@ from pathlib import Path
 
 from mcap.reader import make_reader
 
-from sim_driver.kinematics import SHIPPED_URDF
+from tsmc_ros.sim.kinematics import SHIPPED_URDF
 from tf_check import check_bag
-from tsmc_ros import bag, inprocess, tf, topics
+from tsmc_ros.io import bag, tf
+from tsmc_ros.tools import inprocess
+from tsmc_ros import topics
 
 SHARE = Path(sys.prefix) / 'share'
 

@@ -21,9 +21,10 @@ from typing import Any
 import numpy as np
 
 from conftest import start, tsmc_cmd
-from sim_driver.kinematics import SHIPPED_URDF
+from tsmc_ros.sim.kinematics import SHIPPED_URDF
 from tf_check import pybullet_poses
-from tsmc_ros import cdr, topics
+from tsmc_ros.io import cdr
+from tsmc_ros import topics
 
 SUBPROTOCOL = 'foxglove.sdk.v1'
 OFFSET = np.array([0.0, 0.25, -0.1])           # reference = measured + OFFSET (rad)

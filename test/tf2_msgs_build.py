@@ -11,7 +11,7 @@ import sys
 import sysconfig
 from pathlib import Path
 
-from tsmc_ros.tf import TF_MESSAGE_MSG
+from tsmc_ros.io.tf import TF_MESSAGE_MSG
 
 PREFIX = Path(sys.prefix)
 DEPS = ('geometry_msgs', 'std_msgs', 'builtin_interfaces')

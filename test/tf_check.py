@@ -11,7 +11,9 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
-from tsmc_ros import bag, topics
+from tsmc_ros.io import bag
+
+from tsmc_ros import topics
 
 LINKS = ('link1', 'link2', 'link3')
 

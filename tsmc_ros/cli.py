@@ -12,21 +12,21 @@ from typing import Callable
 
 # subcommand -> (module, function, one-line help). Other modules register here, nowhere else.
 SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
-    'sim-driver': ('sim_driver.driver_node', 'main', 'PyBullet arm with DC-motor drives (ROS node)'),
-    'controller': ('tsmc_ros.controller_node', 'main', 'TSMC / LSMC / PD controller (ROS node)'),
-    'composed': ('tsmc_ros.composed', 'main', 'sim-driver and controller in one process'),
-    'send-trajectory': ('tsmc_ros.send_trajectory', 'main',
+    'sim-driver': ('tsmc_ros.nodes.sim_driver', 'main', 'PyBullet arm with DC-motor drives (ROS node)'),
+    'controller': ('tsmc_ros.nodes.controller', 'main', 'TSMC / LSMC / PD controller (ROS node)'),
+    'composed': ('tsmc_ros.nodes.composed', 'main', 'sim-driver and controller in one process'),
+    'send-trajectory': ('tsmc_ros.nodes.send_trajectory', 'main',
                         'publish one JointTrajectory to the controller'),
-    'recorder': ('tsmc_ros.recorder', 'main', 'record topics to a rosbag2 MCAP bag (ROS node)'),
-    'replay': ('tsmc_ros.replay', 'main', 'republish a bag with its original timing'),
-    'metrics': ('tsmc_ros.metrics_cli', 'main', "the paper's indices and figures from bags"),
-    'experiment': ('tsmc_ros.experiment', 'main', "run the paper's Section IV experiment"),
-    'bench': ('tsmc_ros.bench', 'main', 'benchmarks of the loop against machine limits'),
-    'viz': ('tsmc_ros.viz', 'main', 'the arm live in Foxglove (WebSocket server on 127.0.0.1)'),
-    'campaign': ('tsmc_ros.campaign.cli', 'main',
+    'recorder': ('tsmc_ros.nodes.recorder', 'main', 'record topics to a rosbag2 MCAP bag (ROS node)'),
+    'replay': ('tsmc_ros.nodes.replay', 'main', 'republish a bag with its original timing'),
+    'metrics': ('tsmc_ros.tools.metrics_cli', 'main', "the paper's indices and figures from bags"),
+    'experiment': ('tsmc_ros.tools.experiment', 'main', "run the paper's Section IV experiment"),
+    'bench': ('tsmc_ros.tools.bench.suite', 'main', 'benchmarks of the loop against machine limits'),
+    'viz': ('tsmc_ros.nodes.viz', 'main', 'the arm live in Foxglove (WebSocket server on 127.0.0.1)'),
+    'campaign': ('tsmc_ros.tools.campaign.cli', 'main',
                  'many runs (sweeps, Monte Carlo) on Dask, resumable, with statistics'),
-    'tune': ('tsmc_ros.tuning.tune', 'main', 'equal-budget tuning of each controller (Optuna)'),
-    'verdict': ('tsmc_ros.tuning.verdict', 'main', 'tuned vs default designs on held-out plants'),
+    'tune': ('tsmc_ros.tools.tuning.tune', 'main', 'equal-budget tuning of each controller (Optuna)'),
+    'verdict': ('tsmc_ros.tools.tuning.verdict', 'main', 'tuned vs default designs on held-out plants'),
 }
 
 

@@ -25,7 +25,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from tsmc_ros.config import config_path, flatten, load_params, unflatten
+from tsmc_ros.io.config import config_path, flatten, load_params, unflatten
 from tsmc_ros.core.filters import DirtyDerivative, DirtyDerivativeParams
 from tsmc_ros.core.manifold import LinearManifold, TerminalManifold, odd_ratio, positive_vector
 from tsmc_ros.core.rbf import RBFNetwork, RBFParams

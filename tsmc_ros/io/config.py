@@ -1,0 +1,114 @@
+"""Parameter files: `config/*.yaml` in the ROS 2 ``node_name: ros__parameters:`` form.
+
+Pure (no rclpy): the core, the in-process backend and the offline tools read the same files that
+the nodes take with ``--ros-args --params-file``.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from tsmc_ros.errors import ParameterError
+
+PACKAGE = 'tsmc_ros'
+
+
+def config_dir() -> Path:
+    """Directory holding the installed ``config/*.yaml``.
+
+    Looked up in order: the ament index (colcon install, sourced), ``<sys.prefix>/share/tsmc_ros``
+    (pip install in a venv), the source tree (editable install, tests).
+    """
+    for prefix in filter(None, os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)):
+        d = Path(prefix) / 'share' / PACKAGE / 'config'
+        if d.is_dir():
+            return d
+    d = Path(sys.prefix) / 'share' / PACKAGE / 'config'
+    if d.is_dir():
+        return d
+    d = Path(__file__).resolve().parents[2] / 'config'
+    if d.is_dir():
+        return d
+    raise ParameterError(
+        f'cannot find the {PACKAGE} config directory (looked in AMENT_PREFIX_PATH, '
+        f'{sys.prefix}/share/{PACKAGE}/config and the source tree); reinstall the package')
+
+
+def config_path(name: str) -> Path:
+    """Path of ``config/<name>.yaml`` (``name`` may also be a path to a file)."""
+    p = Path(name)
+    if p.suffix in ('.yaml', '.yml') and p.exists():
+        return p
+    p = config_dir() / f'{name}.yaml'
+    if not p.exists():
+        raise ParameterError(f'no parameter file {p}; available: '
+                             f'{sorted(x.stem for x in config_dir().glob("*.yaml"))}')
+    return p
+
+
+def load_params(path: str | os.PathLike[str], node_name: str | None = None) -> dict[str, Any]:
+    """Read the ``ros__parameters`` of ``node_name`` (or of the only/first node) in a YAML file.
+
+    Nested dictionaries are kept nested (``rbf: {centres: ...}``); :func:`flatten` turns them into
+    ROS dotted names. Wildcard sections (``/**``) are merged under the named node's values.
+    """
+    p = Path(path)
+    try:
+        doc = yaml.safe_load(p.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ParameterError(f'cannot read parameter file {p}: {exc}') from exc
+    if not isinstance(doc, dict) or not doc:
+        raise ParameterError(f'{p}: expected "node_name: ros__parameters: ..." at top level')
+    sections = {str(k).lstrip('/'): v for k, v in doc.items()}
+    out: dict[str, Any] = {}
+    for wildcard in ('**', '*'):
+        if wildcard in sections:
+            out.update(_params_of(sections.pop(wildcard), p, wildcard))
+    if node_name is None:
+        if sections:
+            node_name = next(iter(sections))
+    if node_name is not None:
+        if node_name not in sections:
+            if not out:
+                raise ParameterError(f'{p}: no section for node "{node_name}"; '
+                                     f'found {sorted(sections)}')
+        else:
+            out.update(_params_of(sections[node_name], p, node_name))
+    return out
+
+
+def _params_of(section: Any, p: Path, name: str) -> dict[str, Any]:
+    if not isinstance(section, dict) or 'ros__parameters' not in section:
+        raise ParameterError(f'{p}: section "{name}" has no "ros__parameters" key')
+    params = section['ros__parameters'] or {}
+    if not isinstance(params, dict):
+        raise ParameterError(f'{p}: "{name}.ros__parameters" must be a mapping')
+    return params
+
+
+def flatten(params: dict[str, Any], prefix: str = '') -> dict[str, Any]:
+    """``{'a': {'b': 1}}`` -> ``{'a.b': 1}`` (ROS 2 parameter names)."""
+    out: dict[str, Any] = {}
+    for k, v in params.items():
+        key = f'{prefix}{k}'
+        if isinstance(v, dict):
+            out.update(flatten(v, key + '.'))
+        else:
+            out[key] = v
+    return out
+
+
+def unflatten(params: dict[str, Any]) -> dict[str, Any]:
+    """Inverse of :func:`flatten`."""
+    out: dict[str, Any] = {}
+    for key, v in params.items():
+        parts = key.split('.')
+        d = out
+        for part in parts[:-1]:
+            d = d.setdefault(part, {})
+        d[parts[-1]] = v
+    return out

@@ -1,0 +1,97 @@
+"""``tsmc composed``: sim_driver and the controller as two nodes in one process, one executor.
+
+Same nodes, same parameters, same topics as the separate processes; only the transport is
+shorter (intra-process delivery through Fast DDS in one participant set, no process switch), so
+the lockstep loop runs faster. Each node takes its own ROS arguments::
+
+    tsmc composed --controller-args --ros-args --params-file config/pd.yaml \\
+                  --driver-args --ros-args -p duration:=5.0
+
+The process exits with the driver's exit status when the driver finishes (``duration``), after
+both nodes' subscribers acknowledged what they published (also on SIGINT / SIGTERM).
+"""
+from __future__ import annotations
+
+import signal
+import sys
+
+import rclpy
+from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
+from rclpy.exceptions import ParameterException
+from rclpy.experimental import EventsExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.signals import SignalHandlerOptions
+
+from tsmc_ros.nodes.sim_driver import SimDriver
+from tsmc_ros.nodes.controller import ControllerNode
+from tsmc_ros.errors import TsmcError
+from tsmc_ros.nodes.node_cli import set_realtime_priority
+
+USAGE = ('usage: tsmc composed [--controller-args ARGS ...] [--driver-args ARGS ...]\n'
+         '  ARGS are ROS arguments for that node (--ros-args -p name:=value --params-file F)')
+
+
+def split_args(argv: list[str]) -> tuple[list[str], list[str]]:
+    """Split at the ``--controller-args`` and ``--driver-args`` markers."""
+    groups: dict[str, list[str]] = {'--controller-args': [], '--driver-args': []}
+    current: list[str] | None = None
+    for a in argv:
+        if a in groups:
+            current = groups[a]
+        elif a in ('-h', '--help'):
+            raise SystemExit(USAGE)
+        elif current is None:
+            raise SystemExit(f'tsmc composed: unexpected argument {a!r}\n{USAGE}')
+        else:
+            current.append(a)
+    return groups['--controller-args'], groups['--driver-args']
+
+
+def main(argv: list[str] | None = None) -> int:
+    ctrl_args, drv_args = split_args(sys.argv[1:] if argv is None else list(argv))
+    rclpy.init(args=['tsmc composed'], signal_handler_options=SignalHandlerOptions.NO)
+    ctrl: ControllerNode | None = None
+    driver: SimDriver | None = None
+    ex: EventsExecutor | None = None
+    try:
+        try:
+            ctrl = ControllerNode(cli_args=ctrl_args or None)
+            driver = SimDriver(cli_args=drv_args or None)
+        except (TsmcError, ParameterException) as exc:
+            # ParameterException: rclpy's, for a value of the wrong type (state_timeout:=abc)
+            print(f'tsmc composed: bad parameter: {exc}', file=sys.stderr)
+            return 2
+        except RCLInvalidROSArgsError as exc:     # e.g. -p x:={broken (not YAML)
+            print(f'tsmc composed: error: invalid --ros-args: {exc}', file=sys.stderr)
+            return 2
+        if ctrl.p.autostart:
+            for step in (ctrl.trigger_configure, ctrl.trigger_activate):
+                if step() != TransitionCallbackReturn.SUCCESS:
+                    print('tsmc composed: controller failed to start', file=sys.stderr)
+                    return 1
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, driver.request_stop)
+        ex = EventsExecutor(context=driver.context)
+        ex.add_node(ctrl)
+        ex.add_node(driver)
+        # One process: the higher of the two nodes' sched_priority applies to both.
+        driver.get_logger().info(set_realtime_priority(max(driver.dp.sched_priority,
+                                                           ctrl.p.sched_priority)))
+        rc = driver.run(ex)      # ends with the driver's flush and final announcement
+        # Then the controller's: its writers must deliver the run's tail before they go away.
+        ctrl.flush_on_exit()
+        return rc
+    finally:
+        if ex is not None:
+            ex.shutdown()
+        if driver is not None:
+            driver.close()
+            driver.destroy_node()
+        if ctrl is not None:
+            ctrl.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,531 @@
+"""``tsmc recorder`` / ``ros2 run tsmc_ros recorder``: record topics into a rosbag2 MCAP bag.
+
+Subscriptions are ``raw=True``: the serialized CDR bytes are written as received (no
+deserialize/serialize round trip). A topic's MCAP channel is created at its first message, when
+the publishers are known, with their offered QoS (as rosbag2 does on discovery); topics that never
+publish get a channel at close, so ``metadata.yaml`` and the MCAP channels always agree.
+
+When every subscription exists it prints exactly one line on stdout::
+
+    tsmc_recorder: ready, recording <N> topics to <bag dir>
+
+Drops are the middleware's message-lost events. Gaps in the ``/joint_states`` header stamps at
+the nominal period are counted apart (``joint_states_gaps``; equal stamps, a lockstep re-publish,
+are not gaps): a gap is a drop or a sample the driver never published (realtime mode skips the
+samples a stall overran, and counts them in its own ``skipped_samples``), and the recorder
+cannot tell which. Both go to ``/diagnostics`` (1 Hz) and into the bag metadata at close. Other nodes'
+parameters are read once ``param_delay`` s after start and again at shutdown, through their
+``list_parameters`` / ``get_parameters`` services with short timeouts, never on the message path.
+
+SIGINT / SIGTERM: subscriptions stop, the queue already received is written, the MCAP is finished
+(summary, footer) and ``metadata.yaml`` written; exit code 0.
+
+Parameters (config/recorder.yaml): output, overwrite, topics, run_name, controller_type, seed,
+metadata_json, split_size_mb, split_duration, compression, chunk_size, nominal_period,
+param_delay, param_timeout, urdf, derive_tf (``/tf`` derived from ``/joint_states`` and
+``/robot_description``, see tsmc_ros/io/tf.py).
+"""
+from __future__ import annotations
+
+import argparse
+import inspect
+import json
+import sys
+import time
+from datetime import datetime
+from importlib import import_module
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import GetParameters, ListParameters
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import ParameterException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
+                       ReliabilityPolicy)
+from rclpy.signals import SignalHandlerOptions
+
+import tsmc_ros
+from tsmc_ros.sim.kinematics import SHIPPED_URDF
+from tsmc_ros import topics
+from tsmc_ros.io.bag import BagWriter, QosProfile, WriterOptions, header_stamp_ns
+from tsmc_ros.errors import TsmcError
+from tsmc_ros.io.loss import (CONTROLLER_STATE_TOPICS, SAMPLE_TOPICS, LossLedger, Stream,
+                           summary_text)
+from tsmc_ros.nodes.node_cli import StopFlag, parse_node_args
+from tsmc_ros.io.tf import ArmTf, JointStatesToTf
+
+READY_TEXT = 'tsmc_recorder: ready, recording {n} topics to {path}'
+MATCHED_TEXT = 'tsmc_recorder: matched {topic} publishers={n}'
+_ENUM = {HistoryPolicy: {HistoryPolicy.KEEP_LAST: 'keep_last', HistoryPolicy.KEEP_ALL: 'keep_all',
+                         HistoryPolicy.SYSTEM_DEFAULT: 'system_default'},
+         ReliabilityPolicy: {ReliabilityPolicy.RELIABLE: 'reliable',
+                             ReliabilityPolicy.BEST_EFFORT: 'best_effort',
+                             ReliabilityPolicy.SYSTEM_DEFAULT: 'system_default'},
+         DurabilityPolicy: {DurabilityPolicy.VOLATILE: 'volatile',
+                            DurabilityPolicy.TRANSIENT_LOCAL: 'transient_local',
+                            DurabilityPolicy.SYSTEM_DEFAULT: 'system_default'},
+         LivelinessPolicy: {LivelinessPolicy.AUTOMATIC: 'automatic',
+                            LivelinessPolicy.MANUAL_BY_TOPIC: 'manual_by_topic',
+                            LivelinessPolicy.SYSTEM_DEFAULT: 'system_default'}}
+_INF = (9223372036, 854775807)
+DRAIN_QUIET_S = 0.5      # after SIGINT/SIGTERM: the backlog is done once this passes quietly
+DRAIN_MAX_S = 3.0        # ... and the drain never takes longer than this
+ANNOUNCED = 'published '        # /diagnostics key prefix: ``published <topic>`` = messages sent
+_TWO = inspect.Signature([inspect.Parameter(n, inspect.Parameter.POSITIONAL_ONLY)
+                          for n in ('msg', 'info')])
+
+
+def _dur(d: Any) -> tuple[int, int]:
+    ns = d.nanoseconds
+    if ns >= 0x7FFFFFFFFFFFFFFF or ns == 0:
+        # rmw reports "unspecified" as 0 and infinite as INT64_MAX; rosbag2 writes both as infinite
+        return _INF
+    return (ns // 10**9, ns % 10**9)
+
+
+def qos_of(p: QoSProfile) -> QosProfile:
+    """rclpy QoS -> the rosbag2 vocabulary of :class:`tsmc_ros.io.bag.QosProfile`."""
+    return QosProfile(_ENUM[HistoryPolicy].get(p.history, 'unknown'), int(p.depth),
+                      _ENUM[ReliabilityPolicy].get(p.reliability, 'unknown'),
+                      _ENUM[DurabilityPolicy].get(p.durability, 'unknown'),
+                      _dur(p.deadline), _dur(p.lifespan),
+                      _ENUM[LivelinessPolicy].get(p.liveliness, 'unknown'),
+                      _dur(p.liveliness_lease_duration), bool(p.avoid_ros_namespace_conventions))
+
+
+def msg_class(msgtype: str) -> type:
+    """``pkg/msg/Type`` -> the generated Python class."""
+    pkg, ns, name = msgtype.split('/')
+    return getattr(import_module(f'{pkg}.{ns}'), name)
+
+
+def _param_value(v: Any) -> Any:
+    t = v.type
+    return {ParameterType.PARAMETER_BOOL: lambda: v.bool_value,
+            ParameterType.PARAMETER_INTEGER: lambda: v.integer_value,
+            ParameterType.PARAMETER_DOUBLE: lambda: v.double_value,
+            ParameterType.PARAMETER_STRING: lambda: v.string_value,
+            ParameterType.PARAMETER_BYTE_ARRAY: lambda: [int(b) for b in v.byte_array_value],
+            ParameterType.PARAMETER_BOOL_ARRAY: lambda: list(v.bool_array_value),
+            ParameterType.PARAMETER_INTEGER_ARRAY: lambda: list(v.integer_array_value),
+            ParameterType.PARAMETER_DOUBLE_ARRAY: lambda: list(v.double_array_value),
+            ParameterType.PARAMETER_STRING_ARRAY: lambda: list(v.string_array_value),
+            }.get(t, lambda: None)()
+
+
+class Recorder(Node):
+    """The recording node; :meth:`close` finishes the bag."""
+
+    def __init__(self, output_override: str | None = None) -> None:
+        super().__init__(topics.RECORDER_NODE)
+        d = self.declare_parameter
+        d('output', '')
+        d('overwrite', False)
+        d('topics', list(topics.PACKAGE_TOPICS))
+        d('run_name', '')
+        d('controller_type', '')
+        d('seed', 0)
+        d('metadata_json', '')
+        d('split_size_mb', 0.0)
+        d('split_duration', 0.0)
+        d('compression', 'zstd')
+        d('chunk_size', 1 << 20)
+        d('nominal_period', 1e-3)
+        d('param_delay', 1.0)
+        d('param_timeout', 2.0)
+        d('urdf', '')           # for /robot_description and /tf; '' = the shipped arm
+        d('derive_tf', True)
+        g = self.get_parameter
+        out = output_override or g('output').value or \
+            datetime.now().strftime('tsmc_%Y_%m_%d-%H_%M_%S')
+        try:
+            extra = json.loads(g('metadata_json').value) if g('metadata_json').value else {}
+        except ValueError as exc:
+            raise TsmcError(f'metadata_json is not JSON: {exc}') from exc
+        if not isinstance(extra, dict):
+            raise TsmcError('metadata_json must be a JSON object')
+        self.period_ns = int(round(g('nominal_period').value * 1e9))
+        self.param_timeout = float(g('param_timeout').value)
+        names = list(g('topics').value)
+        unknown = [t for t in names if t not in topics.PACKAGE_TOPICS]
+        self.types: dict[str, str] = {t: topics.PACKAGE_TOPICS[t] for t in names
+                                      if t in topics.PACKAGE_TOPICS}
+        for t in unknown:   # other topics: the type comes from the graph
+            types = dict(self.get_topic_names_and_types()).get(t)
+            if not types:
+                raise TsmcError(f'topic {t} is not a tsmc_ros topic and has no publisher yet, '
+                                'so its type is unknown; start its publisher first')
+            self.types[t] = types[0]
+        # the URDF is read (and parsed) before the bag exists: a bad one leaves no file behind
+        # (not when the viewer topics are recorded themselves, e.g. from a driver with tf2_msgs)
+        urdf_text = _read_urdf(str(g('urdf').value)) if g('derive_tf').value and not (
+            {'/tf', '/tf_static', '/robot_description'} & set(self.types)) else ''
+        self.writer = BagWriter(Path(out), WriterOptions(
+            compression=g('compression').value, chunk_size=int(g('chunk_size').value),
+            split_size=int(g('split_size_mb').value * 1e6),
+            split_duration=int(g('split_duration').value * 1e9),
+            overwrite=bool(g('overwrite').value)))
+        # /tf from /joint_states (no DDS node publishes it here), plus /robot_description
+        self.tf = JointStatesToTf(self.writer, urdf_text, time.time_ns()) \
+            if urdf_text and topics.JOINT_STATES in self.types else None
+        self.meta: dict[str, Any] = {
+            'controller_type': g('controller_type').value, 'run_name': g('run_name').value,
+            'seed': int(g('seed').value), 'package_version': tsmc_ros.__version__,
+            'recorder': 'tsmc_ros.nodes.recorder', **extra}
+        self.params: dict[str, dict[str, Any]] = {}
+        self._pending: dict[str, dict[str, Any]] = {}
+        self._param_deadline = 0.0
+        self.lost = 0
+        self.gaps = 0
+        self.last_js = -1
+        self.received: dict[str, int] = {t: 0 for t in self.types}
+        self.ledger = LossLedger(self.period_ns)
+        self.subs = []
+        for t, ty in self.types.items():
+            qos = self._subscription_qos(t)
+            cb = self._make_cb(t)
+            ev = SubscriptionEventCallbacks(message_lost=self._lost_cb(t))
+            self.subs.append(self.create_subscription(msg_class(ty), t, cb, qos, raw=True,
+                                                      event_callbacks=ev))
+        # Publishers present now have an unrecorded past; one appearing later must be recorded
+        # from its first message (its head counts as loss otherwise).
+        self._known = {t: {bytes(p.endpoint_gid) for p in self.get_publishers_info_by_topic(t)}
+                       for t in self.types}
+        self.diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._param_timer = self.create_timer(max(0.05, g('param_delay').value),
+                                              self._early_params)
+        self.create_timer(0.05, lambda: self._pending and self._param_step())
+        # Matched publishers per topic, printed when they change (MATCHED_TEXT): the experiment
+        # starts the driver only once the recorder is matched to every controller topic, since
+        # graph discovery can run ahead of endpoint matching by a second here.
+        self.matched: dict[str, int] = {t: 0 for t in self.types}
+        self.create_timer(0.02, self._check_matched)
+        self.t_start = time.monotonic()
+
+    def _check_matched(self) -> None:
+        for t, sub in zip(self.types, self.subs):
+            if sub is None:
+                continue
+            n = sub.get_publisher_count()
+            if n != self.matched[t]:
+                self.matched[t] = n
+                print(MATCHED_TEXT.format(topic=t, n=n), flush=True)
+                if n > 1 and t != topics.DIAGNOSTICS:
+                    self.ledger.ambiguous(t)
+
+    # -- QoS -------------------------------------------------------------------------------
+    def _subscription_qos(self, topic: str) -> QoSProfile:
+        """Reliable/volatile unless publishers already visible all offer something else."""
+        pubs = self.get_publishers_info_by_topic(topic)
+        rel = ReliabilityPolicy.RELIABLE
+        dur = DurabilityPolicy.VOLATILE
+        if pubs:
+            if any(p.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for p in pubs):
+                rel = ReliabilityPolicy.BEST_EFFORT
+            if all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs):
+                dur = DurabilityPolicy.TRANSIENT_LOCAL
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=topics.DEPTH_REPAIR,
+                          reliability=rel, durability=dur)
+
+    def _offered(self, topic: str) -> list[QosProfile]:
+        return [qos_of(p.qos_profile) for p in self.get_publishers_info_by_topic(topic)
+                if p.node_name != self.get_name()]
+
+    # -- messages ---------------------------------------------------------------------------
+    def _make_cb(self, topic: str) -> Any:
+        w = self.writer
+        is_js = topic == topics.JOINT_STATES
+        is_diag = topic == topics.DIAGNOSTICS
+        sample = topic in SAMPLE_TOPICS
+        received = self.received
+        types = self.types
+        to_tf = self.tf.on_joint_states if is_js and self.tf is not None else None
+        ledger = self.ledger
+
+        def cb(*args: Any) -> None:
+            # (msg, info): rclpy's EventsExecutor (7.1.x) hands a message-info callback one
+            # (msg, info) tuple, the other executors two arguments.
+            data, info = args[0] if len(args) == 1 else args
+            now = time.time_ns()
+            if topic not in w.topics:
+                w.add_topic(topic, types[topic], self._offered(topic))
+            w.write(topic, data, now)
+            received[topic] += 1
+            seq = info['publication_sequence_number']
+            if is_diag:
+                self._on_diagnostics(data, seq)
+            else:
+                new = ledger.message(topic, seq)
+                if new is not None:
+                    self._label(new)
+            if sample:
+                s = header_stamp_ns(data)
+                ledger.stamp(topic, s)
+                if is_js:
+                    if self.last_js >= 0 and s > self.last_js:
+                        missing = round((s - self.last_js) / self.period_ns) - 1
+                        if missing > 0:
+                            self.gaps += missing
+                    if s > self.last_js:
+                        self.last_js = s
+                    if to_tf is not None:
+                        to_tf(data, now)
+        cb.__signature__ = _TWO     # type: ignore[attr-defined]  # rclpy: pass message info
+        return cb
+
+    def _label(self, stream: Stream) -> None:
+        """A new publisher stream: which node, and was it there before recording began?"""
+        pubs = self.get_publishers_info_by_topic(stream.topic)
+        gids = {bytes(p.endpoint_gid) for p in pubs}
+        new = [p for p in pubs if bytes(p.endpoint_gid) not in self._known[stream.topic]]
+        stream.late_join = bool(gids) and not new
+        cand = new or pubs
+        if len({p.node_name for p in cand}) == 1:
+            stream.publisher = cand[0].node_name
+
+    def _on_diagnostics(self, data: bytes, seq: int) -> None:
+        """/diagnostics (1 Hz per node): one stream per status name; ``published <topic>``
+        values are the publisher's announcement of what it sent."""
+        from rclpy.serialization import deserialize_message
+        try:
+            msg = deserialize_message(data, DiagnosticArray)
+        except Exception:  # noqa: BLE001  (a foreign or broken message is recorded, not parsed)
+            return
+        if not msg.status:
+            return
+        name = msg.status[0].name
+        node = name.split(':')[0].strip()
+        new = self.ledger.message(topics.DIAGNOSTICS, seq, key=name)
+        if new is not None:
+            self._label(new)
+            new.publisher = node
+        counts: dict[str, int] = {}
+        for st in msg.status:
+            for kv in st.values:
+                if kv.key.startswith(ANNOUNCED) and kv.key[len(ANNOUNCED):] in self.types:
+                    try:
+                        counts[kv.key[len(ANNOUNCED):]] = int(kv.value)
+                    except ValueError:
+                        pass
+        if counts:
+            self.ledger.announce(node, counts)
+
+    def _lost_cb(self, topic: str) -> Any:
+        def on_lost(info: Any) -> None:
+            n = int(info.total_count_change)
+            self.lost += n
+            self.ledger.middleware_lost(topic, n)
+        return on_lost
+
+    @property
+    def drops(self) -> int:
+        """Messages lost so far by the cheap measures (sequence holes and heads, announced
+        tails, middleware events); :meth:`loss_report` adds the stamp evidence."""
+        r = 0
+        for (t, _), lst in self.ledger.streams.items():
+            if t not in self.ledger.unchecked:
+                r += sum(s.lost for s in lst)
+        return max(r, self.lost)
+
+    def loss_report(self) -> dict[str, Any]:
+        return self.ledger.report(list(self.types))
+
+    def _publish_diagnostics(self) -> None:
+        if not self.context.ok():
+            return
+        st = DiagnosticStatus(name=f'{self.get_name()}: recording',
+                              hardware_id=str(self.writer.path))
+        st.level = DiagnosticStatus.OK if self.drops == 0 else DiagnosticStatus.WARN
+        st.message = f'{self.writer.message_count} messages, {self.drops} drops'
+        kv = {'messages': self.writer.message_count, 'message_lost_events': self.lost,
+              'joint_states_gaps': self.gaps, 'bytes': self.writer.bytes_written(),
+              'files': len(self.writer.files)}
+        kv.update({f'count {t}': n for t, n in self.received.items()})
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in kv.items()]
+        msg = DiagnosticArray(status=[st])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag.publish(msg)
+
+    # -- parameters of the other nodes ------------------------------------------------------
+    def _early_params(self) -> None:
+        self._param_timer.cancel()
+        self.collect_parameters(None)
+
+    def collect_parameters(self, executor: Any, timeout: float | None = None) -> None:
+        """Read every other node's parameters (list_parameters, then get_parameters).
+
+        A small state machine stepped by a 50 ms timer, so nothing blocks the message path: a
+        new service client is only usable once discovery matched it. With ``executor`` (at
+        shutdown) spin it until done or ``param_timeout`` elapsed."""
+        timeout = self.param_timeout if timeout is None else timeout
+        for name, ns in self.get_node_names_and_namespaces():
+            full = ns.rstrip('/') + '/' + name
+            if name == self.get_name() or name.startswith('_') or full in self._pending:
+                continue
+            self._pending[full] = {'stage': 'list', 'client': self.create_client(
+                ListParameters, f'{full}/list_parameters')}
+        self._param_deadline = time.monotonic() + timeout
+        if executor is not None:
+            while self._pending and time.monotonic() < self._param_deadline:
+                executor.spin_once(timeout_sec=0.02)
+            self._param_step()
+
+    def _param_step(self) -> None:
+        expired = time.monotonic() >= self._param_deadline
+        for full, st in list(self._pending.items()):
+            c = st['client']
+            if st['stage'] in ('list', 'get') and c.service_is_ready():
+                req = ListParameters.Request() if st['stage'] == 'list' else \
+                    GetParameters.Request(names=st['names'])
+                st['future'] = c.call_async(req)
+                st['stage'] += 'ing'
+            elif st['stage'] in ('listing', 'geting') and st['future'].done():
+                res = st['future'].result()
+                self.destroy_client(c)
+                if res is None:
+                    del self._pending[full]
+                elif st['stage'] == 'listing':
+                    st.update(stage='get', names=list(res.result.names),
+                              client=self.create_client(GetParameters,
+                                                        f'{full}/get_parameters'))
+                else:
+                    self.params[full] = {n: _param_value(v)
+                                         for n, v in zip(st['names'], res.values)}
+                    del self._pending[full]
+                continue
+            if expired and full in self._pending:
+                self.destroy_client(st['client'])
+                del self._pending[full]
+
+    # -- close ------------------------------------------------------------------------------
+    def stop_subscriptions(self, executor: Any = None, timeout: float = 1.0) -> None:
+        """Stop recording in causal order: first the controller's answers, then /joint_states
+        once it has caught up with the last answered sample, then the rest once /clock and the
+        ground truth have caught up with /joint_states (each wait <= ``timeout`` s, only with
+        ``executor``). Stopped all at once, a reader a few samples behind another would make
+        the stamp evidence (tsmc_ros.io.loss) count the samples still in flight as missing."""
+        st = self.ledger._stamps
+        stages = [(topics.CURRENT_CMD, *CONTROLLER_STATE_TOPICS), (topics.JOINT_STATES,)]
+        for stage in stages:
+            for t in stage:
+                if t in self.types:
+                    i = list(self.types).index(t)
+                    if self.subs[i] is not None:
+                        self.destroy_subscription(self.subs[i])
+                        self.subs[i] = None
+            if executor is None:
+                continue
+            if stage[0] == topics.CURRENT_CMD:
+                goal = max(st[t].last for t in stage)
+                behind = (topics.JOINT_STATES,)
+            else:
+                goal = st[topics.JOINT_STATES].last - 1
+                behind = (topics.CLOCK, topics.GROUND_TRUTH)
+            end = time.monotonic() + timeout
+            while (any(0 <= st[t].last < goal for t in behind if t in self.types)
+                   and time.monotonic() < end):
+                executor.spin_once(timeout_sec=0.01)
+        for s in self.subs:
+            if s is not None:
+                self.destroy_subscription(s)
+        self.subs = []
+
+    def close(self) -> None:
+        """Write the metadata and finish the bag."""
+        for t, ty in self.types.items():   # topics without messages still get a channel
+            if t not in self.writer.topics:
+                self.writer.add_topic(t, ty, self._offered(t))
+        self.report = self.loss_report()
+        self.total_lost = sum(r['lost'] for r in self.report.values())
+        self.meta.update({
+            'parameters': self.params,
+            'drops': {'total': self.total_lost, 'message_lost_events': self.lost,
+                      'joint_states_gaps': self.gaps,
+                      'lost_topics': {t: r['lost'] for t, r in self.report.items() if r['lost']}},
+            'loss': self.report,
+            'received': self.received,
+            'tf': {'written': self.tf.written, 'errors': self.tf.errors} if self.tf else {},
+            'recorded_seconds_wall': round(time.monotonic() - self.t_start, 3),
+        })
+        self.writer.set_custom(self.meta)
+        self.writer.close()
+
+
+def _read_urdf(urdf: str) -> str:
+    """The URDF text for /robot_description and /tf ('' = the shipped arm), checked."""
+    path = Path(urdf).expanduser() if urdf else SHIPPED_URDF
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise TsmcError(f'urdf: cannot read {path}: {exc}') from exc
+    ArmTf(text)                        # ParameterError (a TsmcError) naming what is wrong
+    return text
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``tsmc recorder [--output DIR] [--overwrite] [--ros-args ...]``."""
+    argv = sys.argv[1:] if argv is None else argv
+    ap = argparse.ArgumentParser(prog='tsmc recorder', description=__doc__.split('\n')[0])
+    ap.add_argument('--output', '-o', help='bag directory (overrides the output parameter)')
+    args = parse_node_args(ap, 'tsmc recorder', argv)
+    if args is None:
+        return 2
+    rclpy.init(args=['tsmc recorder', *argv], signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopFlag()
+    node = None
+    rc = 0
+    executor = EventsExecutor()
+    try:
+        try:
+            node = Recorder(args.output)
+        except (TsmcError, ParameterException) as exc:
+            # bad input (a value, a type: rclpy's ParameterException names the parameter):
+            # exit 2 like every other node, and no bag was started
+            print(f'tsmc recorder: bad parameter: {exc}', file=sys.stderr)
+            return 2
+        executor.add_node(node)
+        print(READY_TEXT.format(n=len(node.types), path=node.writer.path), flush=True)
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+        # Drain what the middleware holds or is still delivering, then stop taking new
+        # messages: until DRAIN_QUIET_S pass without a message (at most DRAIN_MAX_S). One
+        # empty 20 ms spin is not the end of a backlog: a process that was descheduled when
+        # the signal came wakes with its readers not yet filled (seen: 0 of 600 written).
+        t_end = time.monotonic() + DRAIN_MAX_S
+        before, t_quiet = -1, time.monotonic() + DRAIN_QUIET_S
+        while (now := time.monotonic()) < min(t_end, t_quiet):
+            if node.writer.message_count != before:
+                before, t_quiet = node.writer.message_count, now + DRAIN_QUIET_S
+            executor.spin_once(timeout_sec=0.02)
+        node.stop_subscriptions(executor)
+        node.collect_parameters(executor)
+    except TsmcError as exc:
+        print(f'tsmc recorder: error: {exc}', file=sys.stderr)
+        rc = 1
+    finally:
+        if node is not None:
+            try:
+                node.close()
+                lost = summary_text(node.report)
+                print(f'tsmc_recorder: closed {node.writer.path}: {node.writer.message_count} '
+                      f'messages, {node.total_lost} drops, {node.gaps} stamp gaps'
+                      + (f'; LOST {lost}' if lost else ''), flush=True)
+            except TsmcError as exc:
+                print(f'tsmc recorder: error closing the bag: {exc}', file=sys.stderr)
+                rc = 1
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return rc
+
+
+if __name__ == '__main__':
+    sys.exit(main())

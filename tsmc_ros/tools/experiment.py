@@ -1,0 +1,435 @@
+"""``tsmc experiment``: the paper's Section IV experiment in simulation, end to end.
+
+For each controller (tsmc, pd, lsmc by default) it runs the scenario q(0) = 0 with the paper's
+sinusoids at 1 kHz for ``--duration`` s of sim time, records a bag, and then computes the
+Table I indices and the figures of Figs. 3-9.
+
+Backends:
+
+* ``ros`` (default): the real nodes, each in its own process (sim_driver, controller, recorder)
+  over loopback DDS, lockstep by default (``--mode realtime`` available).
+* ``composed``: driver and controller in one process on one executor (lower latency), recorder
+  in its own process.
+* ``inprocess``: the same plant and controller objects in a plain loop, no ROS; writes the same
+  bag layout (for fast sweeps).
+
+Every process started here gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the run's own
+``ROS_DOMAIN_ID``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from tsmc_ros import __version__, topics
+from tsmc_ros.tools.campaign.resolve import controller_overrides, parse_sets
+from tsmc_ros.tools.campaign.resolve import plant_overrides as plant_set
+from tsmc_ros.io.config import config_path, load_params, unflatten
+from tsmc_ros.core.controllers import CONTROLLER_TYPES
+from tsmc_ros.errors import NodeStartError, SpecError, TsmcError
+
+DEFAULT_DURATION = 8 * np.pi          # s: two periods of the slowest reference sinusoid (0.5 rad/s)
+RECORDER_READY = 'tsmc_recorder: ready'  # printed by tsmc_ros.nodes.recorder once subscribed
+# Controller topics the recorder must be matched to before the driver publishes sample 0.
+CONTROLLER_TOPICS = (topics.CURRENT_CMD, topics.REFERENCE, topics.TRACKING,
+                     topics.CONTROL_TERMS, topics.NETWORK)
+BACKENDS = ('ros', 'composed', 'inprocess')
+
+# Robustness scenarios (issue: faults and robustness): plant parameter overrides.
+SCENARIOS: dict[str, dict[str, Any]] = {
+    'nominal': {},
+    'payload': {'payload_mass': 0.5},
+    'disturbance': {'disturbance_type': 'pulse', 'disturbance_amplitude': [0.0, 2.0, 0.0],
+                    'disturbance_start': 10.0, 'disturbance_duration': 0.5},
+    'kt_error': {'torque_constant': [0.0603 * 0.8] * 3},
+    'encoder_noise': {'encoder_noise': 1.3e-4},
+}
+
+
+def ros_env(domain_id: int | None = None) -> dict[str, str]:
+    """Environment for the run's processes: loopback DDS and one domain id."""
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.pop('ROS_STATIC_PEERS', None)
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+    elif 'ROS_DOMAIN_ID' not in env:
+        env['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 100)
+    env['PYTHONUNBUFFERED'] = '1'
+    env.setdefault('MPLBACKEND', 'Agg')
+    return env
+
+
+@dataclass
+class Proc:
+    """A child process of the run with its log file."""
+
+    name: str
+    popen: subprocess.Popen[bytes]
+    log_path: Path
+    log: TextIO
+
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def log_text(self) -> str:
+        self.log.flush()
+        try:
+            return self.log_path.read_text(errors='replace')
+        except OSError:
+            return ''
+
+    def tail(self, lines: int = 15) -> str:
+        return '\n'.join(self.log_text().splitlines()[-lines:])
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 15.0) -> int:
+        if self.alive():
+            self.popen.send_signal(sig)
+            try:
+                self.popen.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.wait(5)
+        self.log.close()
+        return int(self.popen.returncode)
+
+
+def start(name: str, args: list[str], env: dict[str, str], log_dir: Path) -> Proc:
+    log_dir.mkdir(parents=True, exist_ok=True)
+    path = log_dir / f'{name}.log'
+    fh = path.open('w')
+    cmd = [sys.executable, '-m', 'tsmc_ros.cli', *args]
+    fh.write('$ ' + ' '.join(cmd) + '\n')
+    fh.flush()
+    popen = subprocess.Popen(cmd, env=env, stdout=fh, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL)
+    return Proc(name, popen, path, fh)
+
+
+def _ros_args(params: dict[str, Any]) -> list[str]:
+    out: list[str] = []
+    for k, v in params.items():
+        if isinstance(v, bool):
+            val = 'true' if v else 'false'
+        elif isinstance(v, (list, tuple)):
+            val = '[' + ','.join(_scalar(x) for x in v) + ']'
+        else:
+            val = _scalar(v)
+        out += ['-p', f'{k}:={val}']
+    return out
+
+
+def _scalar(v: Any) -> str:
+    if isinstance(v, str):           # YAML single-quoted: JSON and paths stay strings
+        return "'" + v.replace("'", "''") + "'"
+    if isinstance(v, float):
+        return repr(float(v))
+    return str(v)
+
+
+@dataclass
+class RunResult:
+    controller: str
+    bag: Path
+    wall_time: float
+    sim_time: float
+    diagnostics: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.sim_time / self.wall_time if self.wall_time > 0 else float('nan')
+
+
+class DiagnosticsMonitor:
+    """Follows the driver's /diagnostics (1 Hz) for progress; one rclpy context per run."""
+
+    def __init__(self, env: dict[str, str]) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.context import Context
+
+        # This process is a DDS participant too: same loopback-only discovery as its children.
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        self.ctx = Context()
+        rclpy.init(context=self.ctx, domain_id=int(env['ROS_DOMAIN_ID']))
+        self.node = rclpy.create_node('tsmc_experiment_monitor', context=self.ctx)
+        self.values: dict[str, str] = {}
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag, 10)
+        from rclpy.executors import SingleThreadedExecutor
+        self.ex = SingleThreadedExecutor(context=self.ctx)   # 1 Hz traffic: any executor will do
+        self.ex.add_node(self.node)
+
+    def _on_diag(self, msg: Any) -> None:
+        for st in msg.status:
+            if st.name.startswith(topics.DRIVER_NODE):
+                self.values = {kv.key: kv.value for kv in st.values}
+
+    def spin(self, seconds: float) -> None:
+        self.ex.spin_once(timeout_sec=seconds)
+
+    def close(self) -> None:
+        import rclpy
+        self.ex.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+def _wait_for_line(proc: Proc, text: str, timeout: float) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if text in proc.log_text():
+            return
+        if not proc.alive():
+            raise NodeStartError(f'{proc.name} exited with code {proc.popen.returncode} before '
+                                 f'it was ready; its log ({proc.log_path}):\n{proc.tail()}')
+        time.sleep(0.05)
+    raise NodeStartError(f'{proc.name} not ready after {timeout:.0f} s (waited for "{text}"); '
+                         f'its log ({proc.log_path}):\n{proc.tail()}')
+
+
+def _wait_for_matched(rec: Proc, names: tuple[str, ...], timeout: float,
+                      others: list[Proc]) -> None:
+    """Wait until the recorder printed a matched publisher for every topic in ``names``."""
+    end = time.monotonic() + timeout
+    missing = list(names)
+    while time.monotonic() < end:
+        text = rec.log_text()
+        missing = [t for t in names if f'matched {t} publishers=' not in text]
+        if not missing:
+            return
+        for p in (rec, *others):
+            if not p.alive():
+                raise NodeStartError(f'{p.name} exited with code {p.popen.returncode} during '
+                                     f'start-up; its log ({p.log_path}):\n{p.tail()}')
+        time.sleep(0.02)
+    raise NodeStartError(f'the recorder did not match publishers of {missing} within '
+                         f'{timeout:.0f} s; controller or DDS discovery failed. Recorder log '
+                         f'({rec.log_path}):\n{rec.tail()}')
+
+
+def run_ros(controller: str, args: argparse.Namespace, bag: Path, plant_overrides: dict[str, Any],
+            env: dict[str, str]) -> RunResult:
+    """One controller over real ROS processes; returns when the driver has finished."""
+    log_dir = args.out / 'logs' / bag.name
+    meta = {'scenario': args.scenario, 'backend': args.backend, 'mode': args.mode,
+            'duration': args.duration, 'overrides': args.overrides}
+    procs: list[Proc] = []
+    try:
+        rec = start('recorder', ['recorder', '--ros-args', *_ros_args({
+            'output': str(bag), 'overwrite': True, 'run_name': controller,
+            'controller_type': controller, 'seed': args.seed,
+            'metadata_json': json.dumps(meta),
+            **({'urdf': plant_overrides['urdf']} if plant_overrides.get('urdf') else {})})],
+            env, log_dir)
+        procs.append(rec)
+        _wait_for_line(rec, RECORDER_READY, args.startup_timeout)
+        driver_params = {'mode': args.mode, 'duration': float(args.duration), 'seed': args.seed,
+                         'wait_for_subscribers': 2, 'wait_for_recorder': True,
+                         # its recorder is waited for by name above: no discovery grace needed
+                         'discovery_wait': 0.0,
+                         **plant_overrides}
+        ctrl_args = ['--ros-args', '--params-file', str(config_path(controller)),
+                     *_ros_args({'controller_type': controller,
+                                 **controller_overrides(controller, args.overrides)})]
+        if args.backend == 'composed':
+            drv = start('composed', ['composed', '--controller-args', *ctrl_args,
+                                     '--driver-args', '--ros-args',
+                                     *_ros_args(driver_params)], env, log_dir)
+            procs.append(drv)
+            # composed: the driver waits for the recorder's matched /joint_states reader; the
+            # controller's writers live in the same participant, matched in the same exchange.
+            _wait_for_matched(rec, CONTROLLER_TOPICS, args.startup_timeout, [drv])
+        else:
+            ctrl = start('controller', ['controller', *ctrl_args], env, log_dir)
+            procs.append(ctrl)
+            _wait_for_matched(rec, CONTROLLER_TOPICS, args.startup_timeout, [ctrl])
+            drv = start('sim_driver', ['sim-driver', '--ros-args', *_ros_args(driver_params)],
+                        env, log_dir)
+            procs.append(drv)
+        t0 = time.monotonic()
+        last_report = t0
+        deadline = t0 + args.run_timeout
+        monitor = DiagnosticsMonitor(env)
+        while drv.alive():
+            monitor.spin(0.05)
+            for p in procs:
+                if p is not drv and not p.alive():
+                    raise NodeStartError(f'{p.name} died (exit code {p.popen.returncode}) during '
+                                         f'the {controller} run; its log ({p.log_path}):\n'
+                                         f'{p.tail()}')
+            if time.monotonic() > deadline:
+                raise NodeStartError(f'{controller} run did not finish within '
+                                     f'{args.run_timeout:.0f} s; driver log:\n{drv.tail()}')
+            if time.monotonic() - last_report > 5.0:
+                last_report = time.monotonic()
+                sim = float(monitor.values.get('sim_time', 'nan'))
+                print(f'  {controller}: t = {sim:6.2f} / {args.duration:.2f} s sim, '
+                      f'{last_report - t0:5.0f} s wall, '
+                      f'{monitor.values.get("achieved_rate_hz", "?")} steps/s', flush=True)
+        monitor.close()
+        wall = time.monotonic() - t0
+        if drv.popen.returncode != 0:
+            raise NodeStartError(f'{drv.name} exited with code {drv.popen.returncode}; its log '
+                                 f'({drv.log_path}):\n{drv.tail()}')
+        time.sleep(0.3)          # let the recorder take the last messages off the wire
+    finally:
+        for p in reversed(procs):
+            rc = p.stop(signal.SIGINT)
+            if rc not in (0, -signal.SIGINT) and p.name == 'recorder':
+                print(f'warning: recorder exited with {rc}; log {p.log_path}', file=sys.stderr)
+    return RunResult(controller, bag, wall, float(args.duration))
+
+
+def run_inprocess(controller: str, args: argparse.Namespace, bag: Path,
+                  plant_overrides: dict[str, Any]) -> RunResult:
+    from tsmc_ros.sim.plant import PlantParams
+    from tsmc_ros.tools import inprocess
+
+    base = load_params(config_path('sim_driver'), topics.DRIVER_NODE)
+    base.update(plant_overrides)
+    pp = PlantParams.from_dict(base)
+    t0 = time.monotonic()
+    data = inprocess.run(controller, args.duration, plant_params=pp, seed=args.seed,
+                         controller_params=unflatten(controller_overrides(controller,
+                                                                          args.overrides)))
+    wall = time.monotonic() - t0
+    inprocess.write_bag(bag, data, {'run_name': controller, 'controller_type': controller,
+                              'seed': args.seed, 'backend': 'inprocess',
+                              'scenario': args.scenario, 'duration': args.duration,
+                              'overrides': args.overrides},
+                       urdf=pp.urdf_path)
+    return RunResult(controller, bag, wall, float(args.duration))
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog='tsmc experiment', description=__doc__.split('\n\n')[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('--out', type=Path, default=Path('results'), help='output directory')
+    ap.add_argument('--controllers', default='tsmc,pd,lsmc',
+                    help='comma-separated subset of tsmc,pd,lsmc (default: all three)')
+    ap.add_argument('--duration', type=float, default=DEFAULT_DURATION,
+                    help=f'sim seconds per controller (default {DEFAULT_DURATION:.2f} = 8 pi)')
+    ap.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
+    ap.add_argument('--backend', choices=BACKENDS, default='ros')
+    ap.add_argument('--scenario', choices=sorted(SCENARIOS), default='nominal',
+                    help='plant variation (robustness scenarios)')
+    ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--domain-id', type=int, default=None,
+                    help='ROS_DOMAIN_ID for the run (default: $ROS_DOMAIN_ID or from the pid)')
+    ap.add_argument('--startup-timeout', type=float, default=60.0)
+    ap.add_argument('--run-timeout', type=float, default=1800.0)
+    ap.add_argument('--no-figures', action='store_true', help='skip the PNG figures')
+    ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
+                    help='override a parameter, repeatable: controller.rbf.width=2.0 (keys of '
+                         'config/<type>.yaml), plant.payload_mass=0.5 (config/sim_driver.yaml); '
+                         'as in a campaign spec, recorded in the bag metadata')
+    args = ap.parse_args(argv)
+    ctrls = [c.strip() for c in args.controllers.split(',') if c.strip()]
+    bad = [c for c in ctrls if c not in CONTROLLER_TYPES]
+    if bad or not ctrls:
+        ap.error(f'--controllers: unknown {bad}; choose from {",".join(CONTROLLER_TYPES)}')
+    if not (args.duration > 0 and np.isfinite(args.duration)):
+        ap.error('--duration must be a positive number of seconds')
+    if args.domain_id is not None and not 0 <= args.domain_id <= 101:
+        ap.error('--domain-id must be in 0..101')
+    args.controller_list = ctrls
+    try:
+        args.overrides = parse_sets(args.set, tuple(ctrls))
+    except SpecError as exc:
+        ap.error(str(exc))
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        return _main(args)
+    except TsmcError as exc:
+        print(f'tsmc experiment: error: {exc}', file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print('tsmc experiment: interrupted', file=sys.stderr)
+        return 130
+
+
+def _main(args: argparse.Namespace) -> int:
+    from tsmc_ros.tools.metrics_cli import compute_and_write
+
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    env = ros_env(args.domain_id)
+    plant_overrides = {**SCENARIOS[args.scenario], **plant_set(args.overrides)}
+    results: list[RunResult] = []
+    t_all = time.monotonic()
+    print(f'tsmc experiment: {", ".join(args.controller_list)}; {args.duration:.2f} s each; '
+          f'backend {args.backend}, mode {args.mode}, scenario {args.scenario}; '
+          f'ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]} (loopback only); output {out}', flush=True)
+    for c in args.controller_list:
+        bag = out / 'bags' / c
+        if bag.exists():
+            shutil.rmtree(bag)
+        bag.parent.mkdir(parents=True, exist_ok=True)
+        print(f'[{c}] running ...', flush=True)
+        if args.backend == 'inprocess':
+            r = run_inprocess(c, args, bag, plant_overrides)
+        else:
+            r = run_ros(c, args, bag, plant_overrides, env)
+        print(f'[{c}] done: {r.wall_time:.1f} s wall, {r.real_time_factor:.2f}x real time',
+              flush=True)
+        results.append(r)
+    print('computing indices and figures ...', flush=True)
+    table = compute_and_write([r.bag for r in results], out, figures=not args.no_figures)
+    write_summary(out, args, results, table, time.monotonic() - t_all)
+    print((out / 'table.md').read_text())
+    print(f'outputs in {out}/ (table.md, table.csv, table.json, figures/, summary.md, bags/)')
+    return 0
+
+
+def driver_diagnostics(bag: Path) -> dict[str, str]:
+    """Key/values of the last sim_driver status recorded in ``bag`` (empty if none)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    from tsmc_ros.io.bag import iter_raw
+    last: dict[str, str] = {}
+    for m in iter_raw(bag, [topics.DIAGNOSTICS]):
+        for st in deserialize_message(m.data, DiagnosticArray).status:
+            if st.name.startswith(topics.DRIVER_NODE):
+                last = {kv.key: kv.value for kv in st.values}
+    return last
+
+
+def write_summary(out: Path, args: argparse.Namespace, results: list[RunResult],
+                  table: dict[str, Any], total_wall: float) -> None:
+    lines = ['# tsmc experiment summary', '',
+             f'- package version {__version__}, python {platform.python_version()}, '
+             f'{os.cpu_count()} cores, {platform.node()}',
+             f'- backend `{args.backend}`, mode `{args.mode}`, scenario `{args.scenario}`, '
+             f'seed {args.seed}, {args.duration:.3f} s of sim time per controller, 1 kHz',
+             f'- total wall time {total_wall:.1f} s', '',
+             '| controller | wall time (s) | real-time factor | deadline misses | '
+             'lockstep timeouts | current clamps |',
+             '|---|---|---|---|---|---|']
+    for r in results:
+        d = driver_diagnostics(r.bag)
+        lines.append(f'| {r.controller} | {r.wall_time:.1f} | {r.real_time_factor:.2f} | '
+                     f'{d.get("deadline_misses", "-")} | {d.get("lockstep_timeouts", "-")} | '
+                     f'{d.get("clamps", "-")} |')
+    lines += ['', '## Table I (this simulation)', '', (out / 'table.md').read_text()]
+    (out / 'summary.md').write_text('\n'.join(lines) + '\n')
+
+
+if __name__ == '__main__':
+    sys.exit(main())
