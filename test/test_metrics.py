@@ -13,7 +13,7 @@ from tsmc_ros.io import bag
 from tsmc_ros import topics
 from tsmc_ros.core import metrics
 from tsmc_ros.errors import BagError
-from tsmc_ros.tools.metrics_cli import compute_and_write, main
+from tsmc_ros.tools.metrics_cli import compute_and_write, main, table_markdown
 
 J = list(topics.JOINT_NAMES)
 
@@ -111,7 +111,11 @@ def test_metrics_of_synthetic_bags(tmp_path: Path) -> None:
     csv_rows = (out / 'table.csv').read_text().splitlines()
     assert csv_rows[0] == 'run,joint,L2e,eF,L2u,um' and len(csv_rows) == 1 + 6
     md = (out / 'table.md').read_text()
-    assert '| tsmc |' in md and '| b |' in md
+    rows = [r for r in md.splitlines() if r.startswith('| ') and 'controller' not in r]
+    # one row per run and joint (the README's form), 2 labels + 4 indices each
+    assert [r.split(' | ')[:2] for r in rows] == [['| TSMC', j] for j in '123'] + \
+        [['| b', j] for j in '123']
+    assert all(r.count(' | ') == 5 for r in rows)
     # ground truth offset by +1 mrad: e_gt = e - 0.001
     gt = json.loads((out / 'table_ground_truth.json').read_text())
     t = np.arange(0, 3001) * 1e-3
@@ -162,3 +166,19 @@ def test_cli_errors_are_clear(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert main([str(tmp_path / 'nope'), '--out', str(tmp_path / 'o')]) == 2
     assert 'no bag at' in capsys.readouterr().err
     assert main([str(good), '--out', str(tmp_path / 'o'), '--quiet']) == 0
+
+
+def test_table_markdown_bolds_the_best_of_each_joint_and_index() -> None:
+    row = {'L2e': 0.01, 'eF': 0.02, 'L2u': 0.5, 'um': 1.0}
+    table = {'tsmc': {'joint1': row, 'joint2': dict(row, L2e=0.03)},
+             'pd': {'joint1': dict(row, eF=0.00999, um=1.0004), 'joint2': row}}
+    lines = table_markdown(table).splitlines()
+    assert lines[0] == '| controller | joint | L2[e] (rad) | eF (rad) | L2[u] (A) | um (A) |'
+    assert lines[2:] == [
+        '| TSMC | 1 | **0.0100** | 0.0200 | **0.500** | **1.000** |',   # equal as printed: both
+        '| TSMC | 2 | 0.0300 | **0.0200** | **0.500** | **1.000** |',
+        '| PD | 1 | **0.0100** | **0.00999** | **0.500** | **1.000** |',
+        '| PD | 2 | **0.0100** | **0.0200** | **0.500** | **1.000** |']
+    # a single run has nothing to be best against; an unknown run name is shown as recorded
+    assert table_markdown({'b (x.mcap)': {'wrist': row}}).splitlines()[2] == \
+        '| b (x.mcap) | wrist | 0.0100 | 0.0200 | 0.500 | 1.000 |'

@@ -54,25 +54,10 @@ def compute() -> tuple[Table, dict[str, object]]:
     return table, runs
 
 
-def _fmt(key: str, v: float) -> str:
-    """Errors to 3 significant figures (rad), currents to 3 decimals (A)."""
-    return f'{v:#.3g}' if key in ('L2e', 'eF') else f'{v:.3f}'
-
-
 def readme_block(table: Table) -> str:
-    """The Markdown of Table I; bold marks the best (smallest) shown value of each column and
-    joint, every one of them when they are equal as printed."""
-    shown = {c: [{k: _fmt(k, j[k]) for k in KEYS} for j in table[c]] for c in ORDER}
-    lines = ['| controller | joint | L2[e] (rad) | eF (rad) | L2[u] (A) | um (A) |',
-             '|---|---|---|---|---|---|']
-    for c in ORDER:
-        for j, cells in enumerate(shown[c]):
-            row = []
-            for k in KEYS:
-                best = min(float(shown[o][j][k]) for o in ORDER)
-                row.append(f'**{cells[k]}**' if float(cells[k]) == best else cells[k])
-            lines.append(f'| {c.upper()} | {j + 1} | ' + ' | '.join(row) + ' |')
-    return '\n'.join(lines)
+    """The Markdown of Table I, made by the same function as ``tsmc metrics``' table.md."""
+    from tsmc_ros.tools.metrics_cli import table_markdown
+    return table_markdown({c: {f'joint{j + 1}': v for j, v in enumerate(table[c])} for c in ORDER})
 
 
 def _readme_table() -> str:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import re
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -28,6 +29,7 @@ import numpy as np
 from tsmc_ros import topics
 from tsmc_ros.io.bag import JointStateSeries, read_info, read_joint_states
 from tsmc_ros.core import metrics
+from tsmc_ros.core.controllers import CONTROLLER_TYPES
 from tsmc_ros.errors import BagError, TsmcError
 
 Table = dict[str, dict[str, dict[str, float]]]
@@ -135,9 +137,44 @@ def _table(runs: Sequence[Run], attr: str) -> Table:
     return out
 
 
+HEADINGS = {'L2e': 'L2[e] (rad)', 'eF': 'eF (rad)', 'L2u': 'L2[u] (A)', 'um': 'um (A)'}
+
+
+def _shown(key: str, v: float) -> str:
+    """Errors to 3 significant figures (rad), currents to 3 decimals (A): what a reader compares."""
+    return f'{v:#.3g}' if key in ('L2e', 'eF') else f'{v:.3f}'
+
+
+def _label(run: str, joint: str) -> tuple[str, str]:
+    """``TSMC``, ``1`` for run ``tsmc`` and joint ``joint1``; other names are shown as recorded."""
+    m = re.fullmatch(r'joint(\d+)', joint)
+    return (run.upper() if run in CONTROLLER_TYPES else run), (m.group(1) if m else joint)
+
+
+def table_markdown(table: Table) -> str:
+    """Table I as Markdown: one row per run and joint, one column per index (the README's form).
+
+    Bold marks the best (smallest) shown value of each index and joint among the runs, every one
+    of them when they are equal as printed; a single run gets no bold.
+    """
+    shown = {r: {j: {k: _shown(k, v[k]) for k in metrics.INDEX_NAMES} for j, v in joints.items()}
+             for r, joints in table.items()}
+    lines = ['| controller | joint | ' + ' | '.join(HEADINGS[k] for k in metrics.INDEX_NAMES) + ' |',
+             '|---|---|' + '---|' * len(metrics.INDEX_NAMES)]
+    for run, joints in shown.items():
+        for j, cells in joints.items():
+            row = []
+            for k in metrics.INDEX_NAMES:
+                peers = [float(s[j][k]) for s in shown.values() if j in s]
+                best = len(peers) > 1 and float(cells[k]) == min(peers)
+                row.append(f'**{cells[k]}**' if best else cells[k])
+            lines.append('| ' + ' | '.join([*_label(run, j), *row]) + ' |')
+    return '\n'.join(lines)
+
+
 def write_table(table: Table, out: Path, stem: str, title: str) -> None:
-    """``<stem>.json``, ``<stem>.csv`` (run, joint, indices) and ``<stem>.md`` (Table I layout:
-    one row per controller, joints x indices as columns)."""
+    """``<stem>.json``, ``<stem>.csv`` (run, joint, indices, full precision) and ``<stem>.md``
+    (:func:`table_markdown` under a title, with the definitions of the indices)."""
     (out / f'{stem}.json').write_text(json.dumps(table, indent=2, sort_keys=False) + '\n')
     with open(out / f'{stem}.csv', 'w', newline='') as f:
         w = csv.writer(f)
@@ -145,18 +182,9 @@ def write_table(table: Table, out: Path, stem: str, title: str) -> None:
         for run, joints in table.items():
             for j, v in joints.items():
                 w.writerow([run, j, *(repr(v[k]) for k in metrics.INDEX_NAMES)])
-    joints = list(dict.fromkeys(j for v in table.values() for j in v))
-    units = {'L2e': 'rad', 'eF': 'rad', 'L2u': 'A', 'um': 'A'}
-    head = ['controller'] + [f'{j} {k} ({units[k]})' for j in joints
-                             for k in metrics.INDEX_NAMES]
-    lines = [f'# {title}', '', '| ' + ' | '.join(head) + ' |',
-             '|' + '---|' * len(head)]
-    for run, v in table.items():
-        cells = [run] + [f'{v[j][k]:.4g}' if j in v else '-' for j in joints
-                         for k in metrics.INDEX_NAMES]
-        lines.append('| ' + ' | '.join(cells) + ' |')
-    lines += ['', 'L2e, L2u: RMS over [0, Tf] (trapezoidal rule on the recorded 1 ms stamps); '
-              'eF: max |e| over the last 2 s; um: max |u|.', '']
+    lines = [f'# {title}', '', table_markdown(table), '',
+             'L2[e], L2[u]: RMS over [0, Tf] (trapezoidal rule on the recorded 1 ms stamps); '
+             'eF: max |e| over the last 2 s; um: max |u|. Bold: best of each joint and index.', '']
     (out / f'{stem}.md').write_text('\n'.join(lines))
 
 
