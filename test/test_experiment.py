@@ -50,7 +50,10 @@ def test_all_outputs_exist_and_table_is_complete(experiment: tuple[Path, str]) -
     assert any(p.startswith('overlay') for p in pngs)
     for c in CONTROLLERS:                             # the arm animation, from the bag
         assert (out / 'figures' / f'{c}_arm.gif').read_bytes()[:6] == b'GIF89a'
-    assert '| tsmc |' in stdout                      # the table is printed at the end
+    # the table is printed at the end: one row per controller and joint
+    for c in CONTROLLERS:
+        for j in '123':
+            assert f'| {c.upper()} | {j} | ' in stdout, stdout[-2000:]
     summary = (out / 'summary.md').read_text()
     assert 'real-time factor' in summary and 'lockstep' in summary
 
