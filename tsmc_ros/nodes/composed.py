@@ -25,7 +25,7 @@ from rclpy.signals import SignalHandlerOptions
 from tsmc_ros.nodes.sim_driver import SimDriver
 from tsmc_ros.nodes.controller import ControllerNode
 from tsmc_ros.errors import TsmcError
-from tsmc_ros.nodes.node_cli import set_realtime_priority
+from tsmc_ros.nodes.node_cli import set_realtime_priority, teardown
 
 USAGE = ('usage: tsmc composed [--controller-args ARGS ...] [--driver-args ARGS ...]\n'
          '  ARGS are ROS arguments for that node (--ros-args -p name:=value --params-file F)')
@@ -82,15 +82,7 @@ def main(argv: list[str] | None = None) -> int:
         ctrl.flush_on_exit()
         return rc
     finally:
-        if ex is not None:
-            ex.shutdown()
-        if driver is not None:
-            driver.close()
-            driver.destroy_node()
-        if ctrl is not None:
-            ctrl.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        teardown(ex, driver, ctrl)
 
 
 if __name__ == '__main__':

@@ -38,7 +38,6 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
@@ -51,7 +50,7 @@ from tsmc_ros.core.trajectory import (REFERENCE_MODES, ReferenceManager, Traject
                                       validate_trajectory)
 from tsmc_ros.errors import MessageError, ParameterError, TrajectoryError
 from tsmc_ros.nodes.node_cli import (FLUSH_TIMEOUT_S, StopFlag, flush_publishers, parse_node_args,
-                               set_realtime_priority)
+                                     reliable_qos, set_realtime_priority, teardown)
 
 VELOCITY_SOURCES: tuple[str, ...] = ('filter', 'message')
 # Keys that belong to the control law: an override under these prefixes that the law does not
@@ -202,10 +201,7 @@ class ControllerNode(LifecycleNode):
             self.get_logger().error(f'configure failed: {exc}')
             return TransitionCallbackReturn.FAILURE
         self._reset_run()
-        fast = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=topics.DEPTH_1KHZ,
-                          reliability=ReliabilityPolicy.RELIABLE)
-        wfast = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=topics.DEPTH_REPAIR,
-                           reliability=ReliabilityPolicy.RELIABLE)
+        fast, wfast = reliable_qos(topics.DEPTH_1KHZ), reliable_qos(topics.DEPTH_REPAIR)
         self.cmd_pub = self.create_publisher(JointState, topics.CURRENT_CMD, wfast)
         self.ref_pub = self.create_publisher(JointState, topics.REFERENCE, wfast)
         self.trk_pub = self.create_publisher(JointState, topics.TRACKING, wfast)
@@ -560,10 +556,7 @@ def main(argv: list[str] | None = None) -> int:
         node.flush_on_exit()
         return 0
     finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        teardown(None, node)
 
 
 if __name__ == '__main__':

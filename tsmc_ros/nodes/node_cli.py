@@ -14,7 +14,9 @@ from collections.abc import Callable, Iterable
 from types import FrameType
 from typing import Any
 
+import rclpy
 from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
 
@@ -27,6 +29,28 @@ def parse_node_args(parser: argparse.ArgumentParser, prog: str,
     except RCLInvalidROSArgsError as exc:
         print(f'{prog}: error: invalid --ros-args: {exc}', file=sys.stderr)
         return None
+
+
+def reliable_qos(depth: int) -> QoSProfile:
+    """KEEP_LAST ``depth``, RELIABLE, VOLATILE: the loop's topics. Readers keep
+    ``topics.DEPTH_1KHZ``; writers keep ``topics.DEPTH_REPAIR`` so a late reader's repairs are
+    still in their history."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE)
+
+
+def teardown(executor: Any | None, *nodes: Any | None) -> None:
+    """The last lines of every node's ``main``: stop the executor, close (where a node has
+    ``close``) and destroy each node that was built, then shut rclpy down once."""
+    if executor is not None:
+        executor.shutdown()
+    for node in nodes:
+        if node is not None:
+            if callable(getattr(node, 'close', None)):
+                node.close()
+            node.destroy_node()
+    if rclpy.ok():
+        rclpy.shutdown()
 
 
 def set_realtime_priority(priority: int) -> str:

@@ -28,7 +28,7 @@ from tsmc_ros import topics
 from tsmc_ros.io.bag import RawMessage, header_stamp_ns, iter_raw, read_info
 from tsmc_ros.errors import TsmcError
 from tsmc_ros.nodes.recorder import msg_class
-from tsmc_ros.nodes.node_cli import StopFlag, flush_publishers, parse_node_args
+from tsmc_ros.nodes.node_cli import StopFlag, flush_publishers, parse_node_args, teardown
 
 # types whose CDR starts with a stamp (Header or builtin_interfaces/Time)
 _STAMPED = {'sensor_msgs/msg/JointState', 'trajectory_msgs/msg/JointTrajectory',
@@ -144,10 +144,7 @@ def main(argv: list[str] | None = None) -> int:
         flush_publishers(node, [*pubs.values(), *([clock_pub] if clock_pub else [])])
         print(f'tsmc_replay: done, {sent} messages', flush=True)
     finally:
-        ex.shutdown()
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        teardown(ex, node)
     return 0
 
 

@@ -36,7 +36,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -48,8 +47,8 @@ from tsmc_ros import topics
 from tsmc_ros.io.cdr import JointStateDecoder, JointStateEncoder, encode_clock
 from tsmc_ros.io.config import config_path, load_params
 from tsmc_ros.errors import MessageError, ParameterError, PlantDivergedError, TsmcError
-from tsmc_ros.nodes.node_cli import (flush_publishers, parse_node_args, set_realtime_priority,
-                                wait_matched_subscribers)
+from tsmc_ros.nodes.node_cli import (flush_publishers, parse_node_args, reliable_qos,
+                                     set_realtime_priority, teardown, wait_matched_subscribers)
 
 MODES = ('lockstep', 'realtime')
 SPIN_OVERHEAD_S = 100e-6   # spin_once(timeout) overshoots by ~0.1 ms here: aim that much early
@@ -166,10 +165,7 @@ class SimDriver(Node):
         self._index = {nm: i for i, nm in enumerate(names)}
         self._period_ns = self.pp.period_ns
 
-        qos = QoSProfile(depth=topics.DEPTH_1KHZ, history=HistoryPolicy.KEEP_LAST,
-                         reliability=ReliabilityPolicy.RELIABLE)
-        wqos = QoSProfile(depth=topics.DEPTH_REPAIR, history=HistoryPolicy.KEEP_LAST,
-                          reliability=ReliabilityPolicy.RELIABLE)
+        qos, wqos = reliable_qos(topics.DEPTH_1KHZ), reliable_qos(topics.DEPTH_REPAIR)
         self._pub_clock = self.create_publisher(Clock, topics.CLOCK, wqos)
         self._pub_js = self.create_publisher(JointState, topics.JOINT_STATES, wqos)
         self._pub_gt = self.create_publisher(JointState, topics.GROUND_TRUTH, wqos)
@@ -619,13 +615,7 @@ def main(argv: list[str] | None = None) -> int:
         node.get_logger().info(set_realtime_priority(node.dp.sched_priority))
         return node.run(ex)
     finally:
-        if ex is not None:
-            ex.shutdown()
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        teardown(ex, node)
 
 
 if __name__ == '__main__':

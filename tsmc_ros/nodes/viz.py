@@ -207,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import JointState
 
-    from tsmc_ros.nodes.node_cli import StopFlag, parse_node_args
+    from tsmc_ros.nodes.node_cli import StopFlag, parse_node_args, teardown
 
     argv = sys.argv[1:] if argv is None else list(argv)
     prog = 'tsmc viz'
@@ -267,12 +267,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f'tsmc_viz: stopped after {arm.shown} frames, {arm.errors} undecodable '
                   'messages', flush=True)
             arm.close()
-        if node is not None:
-            ex.remove_node(node)
-            node.destroy_node()
-        ex.shutdown()
-        if rclpy.ok():
-            rclpy.shutdown()
+        teardown(ex, node)
     return 0
 
 
