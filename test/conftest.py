@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import itertools
 import os
+import queue
 import subprocess
 import sys
+import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -66,3 +69,39 @@ def start(args: list[str], env: dict[str, str], **kw: object) -> subprocess.Pope
     """Start a process with its output captured as text."""
     return subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, **kw)  # type: ignore[call-overload]
+
+
+class Lines:
+    """The output lines of a subprocess, read by a thread so a test can wait for one."""
+
+    def __init__(self, proc: subprocess.Popen[str]) -> None:
+        self.proc = proc
+        self.all: list[str] = []
+        self.q: queue.Queue[str] = queue.Queue()
+        self.ended = threading.Event()          # the pipe is closed: every line is in q
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.all.append(line)
+            self.q.put(line)
+        self.ended.set()
+
+    def text(self) -> str:
+        return ''.join(self.all)
+
+    def wait_for(self, text: str, timeout: float) -> str:
+        """The next line containing ``text``; fails with the output so far after ``timeout`` s,
+        or as soon as the output has ended with nothing left to read."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            try:
+                line = self.q.get(timeout=0.1)
+            except queue.Empty:
+                assert not (self.ended.is_set() and self.q.empty()), \
+                    f'the process ended before {text!r}:\n{self.text()}'
+                continue
+            if text in line:
+                return line
+        raise AssertionError(f'no {text!r} within {timeout} s; output:\n{self.text()}')

@@ -10,11 +10,9 @@ from __future__ import annotations
 import ast
 import json
 import os
-import queue
 import signal
 import struct
 import subprocess
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -25,7 +23,7 @@ import pytest
 import yaml
 from mcap.reader import make_reader
 
-from conftest import _next_domain, tsmc_cmd
+from conftest import Lines, _next_domain, tsmc_cmd
 from tsmc_ros import topics
 from tsmc_ros.io.loss import LossLedger, summary_text
 
@@ -148,30 +146,9 @@ class Proc:
     def __init__(self, env: dict[str, str], *args: str) -> None:
         self.p = subprocess.Popen(tsmc_cmd(*args), env=env, stdout=subprocess.PIPE,
                                   stderr=subprocess.STDOUT, text=True)
-        self.lines: list[str] = []
-        self.q: queue.Queue[str] = queue.Queue()
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        assert self.p.stdout is not None
-        for line in self.p.stdout:
-            self.lines.append(line)
-            self.q.put(line)
-
-    def text(self) -> str:
-        return ''.join(self.lines)
-
-    def wait_for(self, text: str, timeout: float) -> str:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            try:
-                line = self.q.get(timeout=0.1)
-            except queue.Empty:
-                assert self.p.poll() is None or not self.q.empty(), self.text()
-                continue
-            if text in line:
-                return line
-        raise AssertionError(f'no {text!r} within {timeout} s:\n{self.text()}')
+        self.out = Lines(self.p)
+        self.wait_for = self.out.wait_for
+        self.text = self.out.text
 
     def stop(self, sig: int = signal.SIGINT, timeout: float = 60.0) -> int:
         if self.p.poll() is None:

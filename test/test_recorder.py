@@ -3,11 +3,11 @@ read back with rosbags (directory and file) and mcap_ros2; SIGINT and SIGTERM cl
 from __future__ import annotations
 
 import json
-import queue
 import signal
 import subprocess
-import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +15,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
-from conftest import start, tsmc_cmd
+from conftest import Lines, start, tsmc_cmd
 from tsmc_ros.sim.kinematics import SHIPPED_URDF
 from tf_check import check_bag
 from tsmc_ros.io import bag
@@ -23,32 +23,6 @@ from tsmc_ros import topics
 
 J = list(topics.JOINT_NAMES)
 READY = 'tsmc_recorder: ready, recording'
-
-
-class Lines:
-    """Non-blocking line reader of a subprocess's stdout."""
-
-    def __init__(self, proc: subprocess.Popen[str]) -> None:
-        self.q: queue.Queue[str] = queue.Queue()
-        self.all: list[str] = []
-        threading.Thread(target=self._run, args=(proc,), daemon=True).start()
-
-    def _run(self, proc: subprocess.Popen[str]) -> None:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            self.q.put(line)
-
-    def wait_for(self, text: str, timeout: float) -> str:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            try:
-                line = self.q.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            self.all.append(line)
-            if text in line:
-                return line
-        raise AssertionError(f'no {text!r} within {timeout} s; output: {"".join(self.all)}')
 
 
 class Publisher:
@@ -110,12 +84,27 @@ class Publisher:
         self.node.destroy_node()
 
 
-def _recorder(out: Path, ros_env: dict[str, str], *extra: str) -> tuple[subprocess.Popen[str],
-                                                                       Lines]:
-    p = start(tsmc_cmd('recorder', '--output', str(out), '--ros-args', '-p',
-                       'controller_type:=tsmc', '-p', 'seed:=7', '-p', 'param_delay:=0.2',
-                       '-p', 'metadata_json:=\'{"experiment": "unit"}\'', *extra), ros_env)
-    return p, Lines(p)
+@contextmanager
+def recording(out: Path, ros_env: dict[str, str], ros_context: Any,
+              *extra: str) -> Iterator[tuple[subprocess.Popen[str], Lines, Publisher]]:
+    """A recorder process writing ``out`` and this test's publisher, matched to each other;
+    whatever happens, the recorder does not outlive the test."""
+    rec = start(tsmc_cmd('recorder', '--output', str(out), '--ros-args', '-p',
+                         'controller_type:=tsmc', '-p', 'seed:=7', '-p', 'param_delay:=0.2',
+                         '-p', 'metadata_json:=\'{"experiment": "unit"}\'', *extra), ros_env)
+    lines = Lines(rec)
+    pub = Publisher(ros_context)
+    try:
+        lines.wait_for(READY, 30)
+        pub.wait_matched()
+        yield rec, lines, pub
+        # keep spinning: the recorder reads our parameters at shutdown
+        pub.spin(20.0, lambda: rec.poll() is not None)
+        assert rec.wait(10) == 0
+    finally:
+        if rec.poll() is None:
+            rec.kill()
+        pub.close()
 
 
 def _read_back(b: Path) -> list[Any]:
@@ -137,23 +126,12 @@ def _read_back(b: Path) -> list[Any]:
 
 def test_round_trip_and_sigint(tmp_path: Path, ros_env: dict[str, str], ros_context: Any) -> None:
     out = tmp_path / 'run'
-    rec, lines = _recorder(out, ros_env)
-    pub = Publisher(ros_context)
-    try:
-        lines.wait_for(READY, 30)
-        pub.wait_matched()
+    with recording(out, ros_env, ros_context) as (rec, lines, pub):
         n = pub.publish(0, 1500)
         pub.spin(15.0, lambda: pub.counts.get(f'count {topics.CURRENT_CMD}') == n and
                  pub.counts.get(f'count {topics.JOINT_STATES}') == n)
         assert pub.counts.get(f'count {topics.JOINT_STATES}') == n
         rec.send_signal(signal.SIGINT)
-        # keep spinning: the recorder reads our parameters at shutdown
-        pub.spin(20.0, lambda: rec.poll() is not None)
-        assert rec.wait(10) == 0
-    finally:
-        if rec.poll() is None:
-            rec.kill()
-        pub.close()
     lines.wait_for('tsmc_recorder: closed', 5)
     msgs = _read_back(out)
     assert len(msgs) == n
@@ -194,13 +172,8 @@ def yaml_meta(b: Path) -> dict[str, str]:
 def test_sigterm_during_recording_loses_nothing_received(tmp_path: Path, ros_env: dict[str, str],
                                                          ros_context: Any) -> None:
     out = tmp_path / 'term'
-    rec, lines = _recorder(out, ros_env, '-p', 'compression:=lz4')
-    pub = Publisher(ros_context)
-    try:
-        lines.wait_for(READY, 30)
-        pub.wait_matched()
-        seen_before = {'n': 0}
-
+    seen_before = {'n': 0}
+    with recording(out, ros_env, ros_context, '-p', 'compression:=lz4') as (rec, _, pub):
         def stop(i: int) -> bool:
             # signal mid-stream, once the recorder has reported receiving messages
             c = pub.counts.get(f'count {topics.JOINT_STATES}', 0)
@@ -209,12 +182,6 @@ def test_sigterm_during_recording_loses_nothing_received(tmp_path: Path, ros_env
                 rec.send_signal(signal.SIGTERM)
             return rec.poll() is not None
         sent = pub.publish(0, 8000, stop)
-        pub.spin(20.0, lambda: rec.poll() is not None)
-        assert rec.wait(10) == 0
-    finally:
-        if rec.poll() is None:
-            rec.kill()
-        pub.close()
     assert seen_before['n'] > 0
     msgs = _read_back(out)
     stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in msgs]

@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from tsmc_ros.tools.campaign.engine import add_engine_options, engine_kind
 from tsmc_ros.errors import ParameterError, SpecError, StoreError, TsmcError, WorkerLostError
 
 PROG = 'tsmc campaign'
@@ -39,12 +40,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                                         'DIR/figures/ from DIR/campaign.sqlite')
     ap.add_argument('spec', type=Path, help='campaign spec (YAML)')
     ap.add_argument('--out', type=Path, required=True, help='campaign directory (store, report)')
-    ap.add_argument('--engine', choices=('local', 'serial'), default='local',
-                    help='local: embedded Dask LocalCluster (default); serial: this process')
-    ap.add_argument('--scheduler', default=None, metavar='tcp://HOST:PORT',
-                    help='run on the existing Dask cluster of this scheduler')
-    ap.add_argument('--workers', type=int, default=None,
-                    help='worker processes of the local cluster (default: the number of cores)')
+    add_engine_options(ap)
     ap.add_argument('--dashboard', action='store_true',
                     help='Dask dashboard of the local cluster on 127.0.0.1:8787')
     ap.add_argument('--quiet', action='store_true', help='no progress bar or messages')
@@ -148,7 +144,7 @@ def run_campaign(args: argparse.Namespace) -> int:
         for r in [r for r in todo if r.error]:      # invalid values: failed without running
             store.insert(row_of(r, {'status': 'failed', 'error': r.error, 'wall_s': 0.0}))
         todo = [r for r in todo if not r.error]
-        kind = 'serial' if args.engine == 'serial' else ('remote' if args.scheduler else 'local')
+        kind = engine_kind(args)
         _, failed = store.count()
         if not args.quiet:
             print(f'{PROG}: {spec.name}: {len(runs)} runs ({len(runs) - len(todo)} stored, '

@@ -27,6 +27,7 @@ are spawned processes that import the main module).
 """
 from __future__ import annotations
 
+import argparse
 import logging
 import os
 import time
@@ -179,6 +180,24 @@ def _loopback_env() -> dict[str, str]:
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     os.environ.pop('ROS_STATIC_PEERS', None)
     return {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+
+
+def add_engine_options(ap: argparse.ArgumentParser) -> None:
+    """``--engine``, ``--workers``, ``--scheduler``: the same options for every tool that spreads
+    runs (campaign, tune, verdict); :func:`engine_kind` reads them back."""
+    ap.add_argument('--engine', choices=('local', 'serial'), default='local',
+                    help='local: embedded Dask LocalCluster (default); serial: this process')
+    ap.add_argument('--scheduler', default=None, metavar='tcp://HOST:PORT',
+                    help='run on the existing Dask cluster of this scheduler')
+    ap.add_argument('--workers', type=int, default=None,
+                    help='worker processes of the local cluster (default: the number of cores)')
+
+
+def engine_kind(args: argparse.Namespace) -> str:
+    """'remote' with ``--scheduler``, else ``--engine``; ParameterError if both are given."""
+    if args.scheduler and args.engine == 'serial':
+        raise ParameterError('--engine serial and --scheduler exclude each other: pick one')
+    return 'remote' if args.scheduler else args.engine
 
 
 @contextmanager

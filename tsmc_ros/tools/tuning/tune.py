@@ -36,6 +36,7 @@ from typing import Any
 
 import yaml
 
+from tsmc_ros.tools.campaign.engine import add_engine_options, engine_kind, open_engine
 from tsmc_ros.tools.campaign.resolve import ResolvedRun, resolve_params
 from tsmc_ros.io.config import flatten
 from tsmc_ros.core.controllers import PARAMS_NODE, default_params
@@ -295,10 +296,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument('--duration', type=float, help='s of sim time per run (overrides duration)')
     ap.add_argument('--controllers', help='comma-separated subset of the spec controllers')
     ap.add_argument('--quiet', action='store_true', help='no progress bar')
-    ap.add_argument('--workers', type=int, help='local cluster worker processes (default: cores)')
-    ap.add_argument('--scheduler', help='address of an existing Dask scheduler, tcp://HOST:PORT')
-    ap.add_argument('--engine', choices=('local', 'serial'), default='local',
-                    help='local: embedded Dask LocalCluster (default); serial: this process')
+    add_engine_options(ap)
     ap.add_argument('--storage', help='Optuna storage URL (default sqlite:///DIR/study.sqlite)')
     return ap.parse_args(argv)
 
@@ -336,11 +334,10 @@ def main(argv: list[str] | None = None) -> int:
             raise SpecError(f'--out {args.out}: exists and is not a directory')
         if args.storage is not None:
             _check_storage(args.storage)
+        kind = engine_kind(args)
     except TsmcError as exc:
         print(f'tsmc tune: error: {exc}', file=sys.stderr)
         return 2
-    from tsmc_ros.tools.campaign.engine import open_engine
-    kind = 'remote' if args.scheduler else args.engine
     try:
         with open_engine(kind, workers=args.workers, scheduler=args.scheduler) as engine:
             best = tune(spec, args.out, engine=engine, storage=args.storage, quiet=args.quiet)

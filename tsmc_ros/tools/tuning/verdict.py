@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from tsmc_ros.tools.campaign.engine import add_engine_options, engine_kind, open_engine
 from tsmc_ros.tools.campaign.resolve import ResolvedRun, resolve_params
 from tsmc_ros.core.metrics import INDEX_NAMES
 from tsmc_ros.errors import SpecError, StoreError, TsmcError
@@ -349,9 +350,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--duration', type=float, help='s of sim time per run (overrides duration)')
     ap.add_argument('--controllers', help='comma-separated subset of the spec controllers')
     ap.add_argument('--quiet', action='store_true')
-    ap.add_argument('--workers', type=int)
-    ap.add_argument('--scheduler')
-    ap.add_argument('--engine', choices=('local', 'serial'), default='local')
+    add_engine_options(ap)
     a = ap.parse_args(argv)
     try:
         spec = load_spec(a.spec, 'verdict')
@@ -368,11 +367,10 @@ def main(argv: list[str] | None = None) -> int:
             tuned = load_tuned(a.tuned, spec)
         if (a.out / 'verdict.sqlite').exists():
             open_store(a.out, spec).close()
+        kind = engine_kind(a)
     except TsmcError as exc:
         print(f'tsmc verdict: error: {exc}', file=sys.stderr)
         return 2
-    from tsmc_ros.tools.campaign.engine import open_engine
-    kind = 'remote' if a.scheduler else a.engine
     try:
         with open_engine(kind, workers=a.workers, scheduler=a.scheduler) as engine:
             run_verdict(spec, tuned, a.out, engine, quiet=a.quiet)
