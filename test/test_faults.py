@@ -20,7 +20,8 @@ import re
 import signal
 import subprocess
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, IO
 
@@ -136,30 +137,42 @@ def realtime_driver(tmp_path: Path, env: dict[str, str], duration: float, wd: fl
                 '-p', 'diagnostics_period:=0.1')
 
 
-def test_controller_sigkill_driver_watchdog_zeroes_current(tmp_path: Path, ros_env: dict[str, str],
-                                                           ros_context: Any) -> None:
-    wd = 0.005
-    ctrl = Proc(tmp_path / 'controller.log', ros_env, 'controller', '--ros-args',
-                '-p', 'controller_type:=pd')
-    lis = Listener(ros_context)
+@contextmanager
+def pd_loop(tmp_path: Path, env: dict[str, str], ctx: Any, duration: float, wd: float,
+            until_ms: int, *ctrl_params: str) -> Iterator[tuple[Proc, Proc, Listener]]:
+    """A PD controller process, a realtime driver (watchdog ``wd`` s) started once the controller
+    is up, and the test's listener; handed over when the commands reach ``until_ms``. All are
+    stopped after the block (a controller left stopped by SIGSTOP is continued first)."""
+    ctrl = Proc(tmp_path / 'controller.log', env, 'controller', '--ros-args',
+                '-p', 'controller_type:=pd', *ctrl_params)
+    lis = Listener(ctx)
     drv = None
     try:
         lis.spin_until(lambda: lis.node.count_publishers(topics.CURRENT_CMD) > 0, 30,
                        'controller', (ctrl,))
-        drv = realtime_driver(tmp_path, ros_env, 2.0, wd)
-        lis.spin_until(lambda: bool(lis.cmd) and lis.cmd[-1][0] >= 700 * MS, 30,
-                       'commands up to 0.7 s', (ctrl, drv))
+        drv = realtime_driver(tmp_path, env, duration, wd)
+        lis.spin_until(lambda: bool(lis.cmd) and lis.cmd[-1][0] >= until_ms * MS, 30,
+                       f'commands up to {until_ms} ms', (ctrl, drv))
+        yield ctrl, drv, lis
+    finally:
+        if ctrl.p.poll() is None:
+            ctrl.p.send_signal(signal.SIGCONT)
+        ctrl.stop()
+        if drv is not None:
+            drv.stop()
+        lis.close()
+
+
+def test_controller_sigkill_driver_watchdog_zeroes_current(tmp_path: Path, ros_env: dict[str, str],
+                                                           ros_context: Any) -> None:
+    wd = 0.005
+    with pd_loop(tmp_path, ros_env, ros_context, 2.0, wd, 700) as (ctrl, drv, lis):
         ctrl.p.kill()                                   # SIGKILL: no goodbye, no zero command
         t_kill = time.perf_counter()
         ctrl.p.wait(5)
         lis.spin_until(lambda: drv.p.poll() is not None, 30, 'driver to finish')
         lis.spin(0.3)
         drv_rc = drv.stop()
-    finally:
-        ctrl.stop()
-        if drv is not None:
-            drv.stop()
-        lis.close()
     assert drv_rc == 0, drv.text()
     last_stamp, last_u, last_rx = max(lis.cmd)
     assert max(abs(x) for x in last_u) > 0.1                 # it was actually driving the arm
@@ -220,29 +233,14 @@ def test_watchdog_zeroes_then_recovers_after_a_paused_controller(
     (SIGCONT). On the ground truth (the current applied, by stamp): the law's current before
     the pause, exactly 0 A through it, and the law's current again after it."""
     wd = 0.005
-    ctrl = Proc(tmp_path / 'controller.log', ros_env, 'controller', '--ros-args',
-                '-p', 'controller_type:=pd', '-p', 'state_timeout:=5.0')
-    lis = Listener(ros_context)
-    drv = None
-    try:
-        lis.spin_until(lambda: lis.node.count_publishers(topics.CURRENT_CMD) > 0, 30,
-                       'controller', (ctrl,))
-        drv = realtime_driver(tmp_path, ros_env, 3.0, wd)
-        lis.spin_until(lambda: bool(lis.cmd) and lis.cmd[-1][0] >= 800 * MS, 30,
-                       'commands up to 0.8 s', (ctrl, drv))
+    with pd_loop(tmp_path, ros_env, ros_context, 3.0, wd, 800,
+                 '-p', 'state_timeout:=5.0') as (ctrl, drv, lis):
         ctrl.p.send_signal(signal.SIGSTOP)
         lis.spin(0.3)
         ctrl.p.send_signal(signal.SIGCONT)
         lis.spin_until(lambda: drv.p.poll() is not None, 30, 'driver to finish', (ctrl,))
         lis.spin(0.3)
         drv_rc = drv.stop()
-    finally:
-        if ctrl.p.poll() is None:
-            ctrl.p.send_signal(signal.SIGCONT)
-        ctrl.stop()
-        if drv is not None:
-            drv.stop()
-        lis.close()
     assert drv_rc == 0, drv.text()
     ok = _applied_is_commanded(lis, hold=int(round(wd / 1e-3)))
     stamps = sorted(ok)
