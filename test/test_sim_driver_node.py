@@ -107,7 +107,15 @@ class Controller:
         self.spin_for(0.3)
         return proc.communicate()[0]
 
-    def close(self) -> None:
+    def stop(self, proc: subprocess.Popen[str], sig: int) -> str:
+        """Signal the driver and spin until it exits; its output."""
+        proc.send_signal(sig)
+        return self.run(proc, timeout=20.0)
+
+    def close(self, proc: subprocess.Popen[str] | None = None) -> None:
+        """Destroy this node, and kill the driver ``proc`` if it is still running."""
+        if proc is not None and proc.poll() is None:
+            proc.kill()
         self.ex.shutdown()
         self.node.destroy_node()
 
@@ -312,12 +320,9 @@ def test_pause_reset_and_sigint(ros_context: Any, ros_env: dict[str, str]) -> No
         assert np.array_equal(np.array(first.position), np.zeros(3)) or \
             np.array_equal(np.array(c.gt[after[1]].position), np.zeros(3))
         assert c.gt_order == sorted(c.gt_order)
-        proc.send_signal(signal.SIGINT)
-        out = c.run(proc, timeout=20.0)
+        out = c.stop(proc, signal.SIGINT)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-        c.close()
+        c.close(proc)
     assert proc.returncode == 0, out
     assert "'resets': 1" in out
 
@@ -334,12 +339,9 @@ def test_realtime_without_controller_and_sigterm(ros_context: Any, ros_env: dict
         tids = [int(t) for t in os.listdir(f'/proc/{proc.pid}/task')]
         policies = {os.sched_getscheduler(t) for t in tids}
         prios = {os.sched_getparam(t).sched_priority for t in tids}
-        proc.send_signal(signal.SIGTERM)
-        out = c.run(proc, timeout=20.0)
+        out = c.stop(proc, signal.SIGTERM)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-        c.close()
+        c.close(proc)
     assert proc.returncode == 0, out
     if 'SCHED_FIFO priority 5 for' in out:
         assert policies == {os.SCHED_FIFO} and prios == {5} and len(tids) >= 4, (policies, prios)
