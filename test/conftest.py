@@ -3,6 +3,7 @@ ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a domain id of its own test."""
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import queue
 import subprocess
@@ -105,3 +106,15 @@ class Lines:
             if text in line:
                 return line
         raise AssertionError(f'no {text!r} within {timeout} s; output:\n{self.text()}')
+
+
+def foreign_imports(modules: list[str], roots: tuple[str, ...], then: str = '') -> list[str]:
+    """The modules under ``roots`` (top-level packages) that a fresh interpreter has loaded after
+    importing ``modules`` and running ``then``: how a test proves a layer's purity."""
+    code = ('import importlib, json, sys\n'
+            f'for m in {modules!r}: importlib.import_module(m)\n'
+            f'{then}\n'
+            f'print(json.dumps(sorted(k for k in sys.modules if k.split(".")[0] in {roots!r})))\n')
+    res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    return json.loads(res.stdout.strip().splitlines()[-1])

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import tsmc_cmd
+from conftest import foreign_imports, tsmc_cmd
 from tsmc_ros.tools.campaign import cli
 from tsmc_ros.tools.campaign.resolve import parse_sets, resolve_run
 from tsmc_ros.tools.campaign.spec import load_spec, spec_from_dict
@@ -258,18 +258,12 @@ def test_experiment_set_goes_through_the_resolver_and_into_the_bag_metadata(
 
 
 def test_pure_campaign_modules_import_neither_ros_nor_dask() -> None:
-    import sys
-    code = ('import sys, importlib\n'
-            'for m in ("spec", "resolve", "runner", "store", "report", "cli"):\n'
-            '    importlib.import_module("tsmc_ros.tools.campaign." + m)\n'
-            'from tsmc_ros.tools.campaign import cli, spec\n'
+    mods = [f'tsmc_ros.tools.campaign.{m}' for m in ('spec', 'resolve', 'runner', 'store',
+                                                     'report', 'cli')]
+    then = ('from tsmc_ros.tools.campaign import cli, spec\n'
             'cli.build_runs(spec.spec_from_dict({"name": "x", "duration": 1.0, '
-            '"controllers": ["tsmc"]}))\n'
-            'print(sorted(k for k in sys.modules if k.split(".")[0] in '
-            '("rclpy", "sensor_msgs", "dask", "distributed")))\n')
-    res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr
-    assert res.stdout.strip().splitlines()[-1] == '[]', res.stdout
+            '"controllers": ["tsmc"]}))')
+    assert foreign_imports(mods, ('rclpy', 'sensor_msgs', 'dask', 'distributed'), then) == []
 
 
 def test_bench_rewrite_keeps_the_campaigns_section(tmp_path: Path) -> None:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import pkgutil
 import re
 import shutil
 import stat
@@ -11,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, foreign_imports
 
 EXECUTABLES = ('tsmc', 'sim_driver', 'controller', 'composed', 'recorder', 'replay', 'metrics',
                'experiment', 'bench', 'viz', 'campaign', 'tune', 'verdict')
@@ -94,18 +95,12 @@ PURE_FOLDERS = ('core', 'sim', 'io')      # the layers below the nodes: no ROS, 
 
 def test_pure_folders_import_no_ros() -> None:
     """Everything in tsmc_ros/core, sim and io imports without loading a ROS module."""
-    code = ('import sys, importlib, pkgutil, tsmc_ros\n'
-            f'mods = [m.name for f in {PURE_FOLDERS!r} for m in pkgutil.iter_modules('
-            '[tsmc_ros.__path__[0] + "/" + f], f"tsmc_ros.{f}.")]\n'
-            'mods += ["tsmc_ros.topics", "tsmc_ros.errors"]\n'
-            'for m in mods: importlib.import_module(m)\n'
-            'bad = sorted(k for k in sys.modules if k.split(".")[0] in '
-            '("rclpy", "sensor_msgs", "std_msgs", "rosidl_runtime_py", "builtin_interfaces"))\n'
-            'print(len(mods), bad)\n')
-    res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
-    assert res.returncode == 0, res.stderr
-    count, bad = res.stdout.split(' ', 1)
-    assert int(count) >= 16 and bad.strip() == '[]', res.stdout
+    pkg = ROOT / 'tsmc_ros'
+    mods = [f'tsmc_ros.{f}.{m.name}' for f in PURE_FOLDERS
+            for m in pkgutil.iter_modules([str(pkg / f)])]
+    assert {m.split('.')[1] for m in mods} == set(PURE_FOLDERS) and len(mods) >= 14, mods
+    ros = ('rclpy', 'sensor_msgs', 'std_msgs', 'rosidl_runtime_py', 'builtin_interfaces')
+    assert foreign_imports([*mods, 'tsmc_ros.topics', 'tsmc_ros.errors'], ros) == []
 
 
 def test_rclpy_is_imported_only_where_nodes_are_built() -> None:
