@@ -1,6 +1,7 @@
-# sim_driver: the simulated test bed of SPEC sections 2-3 (PyBullet arm, DC-motor drives through
-# harmonic drives, encoders). Load with `--ros-args --params-file config/sim_driver.yaml`; the
-# in-process experiment reads the same file through tsmc_ros.sim.plant.PlantParams.default().
+# sim_driver: the simulated test bed of docs/MODEL.md, sections 2-3 (PyBullet arm, DC-motor
+# drives through harmonic drives, encoders). Load with
+# `--ros-args --params-file config/sim_driver.yaml`; the in-process experiment reads the same
+# file through tsmc_ros.sim.plant.PlantParams.default().
 # Per-joint values are listed joint1..joint3 (order of joint_names); a scalar means all joints.
 sim_driver:
   ros__parameters:

@@ -1,4 +1,4 @@
-"""Bad input (issue 8): every malformed input is rejected, counted, and loses nothing.
+"""Bad input: every malformed input is rejected, counted, and loses nothing.
 
 Real processes on loopback DDS: a ``tsmc controller`` fed malformed trajectories, a
 ``tsmc sim-driver`` fed malformed commands (and a flood faster than 1 kHz), every node started

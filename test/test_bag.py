@@ -1,5 +1,5 @@
-"""Bag writer/reader without ROS: the SPEC section 4 pitfalls, checked with independent readers
-(rosbags on the directory and on the file, mcap_ros2's decoder)."""
+"""Bag writer/reader without ROS: the reader pitfalls of docs/MODEL.md section 5, checked with
+independent readers (rosbags on the directory and on the file, mcap_ros2's decoder)."""
 from __future__ import annotations
 
 from pathlib import Path

@@ -18,7 +18,7 @@ from tsmc_ros.core.controllers import Reference, default_params, make_control_lo
 from tsmc_ros.core.trajectory import ReferenceManager, paper_reference
 
 MS = 1_000_000
-RES = 1.3e-4            # encoder resolution (rad / count), SPEC section 2
+RES = 1.3e-4            # encoder resolution (rad / count), docs/MODEL.md, section 2
 J = list(topics.JOINT_NAMES)
 
 

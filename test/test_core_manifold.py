@@ -1,4 +1,5 @@
-"""Manifold of eq. 14-16 with the SPEC erratum: continuity, oddness, no singularity, eq. 12."""
+"""Manifold of eq. 14-16 with the erratum of docs/MODEL.md section 1: continuity, oddness, no
+singularity, eq. 12."""
 from __future__ import annotations
 
 import numpy as np

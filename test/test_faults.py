@@ -1,4 +1,4 @@
-"""Faults over real processes and loopback DDS (issue 8): each node fails safe.
+"""Faults over real processes and loopback DDS: each node fails safe.
 
 * controller SIGKILLed mid-run: the driver's watchdog zeroes the current ``watchdog_timeout``
   after the last command (measured on ``/joint_states`` effort), and the driver keeps publishing;

@@ -1,4 +1,4 @@
-"""No silent loss (issue 15): a recorder running before a lockstep run gets all of it, from sample
+"""No silent loss: a recorder running before a lockstep run gets all of it, from sample
 0 to the last, and says so; when messages are lost it names the topics and counts them.
 
 Real processes over loopback DDS; the bags are read back with the ``mcap`` reader and the stamps

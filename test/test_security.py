@@ -1,4 +1,4 @@
-"""DDS stays on loopback (issue 8, security).
+"""DDS stays on loopback (security).
 
 While a real run talks (``tsmc experiment --backend ros``: recorder, controller and sim_driver
 processes), raw AF_PACKET sockets capture every frame on every UP interface. RTPS (the DDS wire

@@ -1,4 +1,4 @@
-"""The paper's performance indices (Section IV-B, SPEC section 5). Pure numpy.
+"""The paper's performance indices (Section IV-B; docs/MODEL.md, section 4). Pure numpy.
 
 Per joint, over the run [0, Tf] with t measured from the first sample:
 

@@ -2,7 +2,8 @@
 
 An independent check of the PyBullet model built from ``urdf/tsmc_arm.urdf``: the tests compare
 PyBullet's mass matrix M(q) and gravity load g(q) with :func:`mass_matrix` and
-:func:`gravity_load` computed here straight from SPEC section 2's table, with no URDF involved.
+:func:`gravity_load` computed here straight from the table of docs/MODEL.md section 2, with no
+URDF involved.
 
 Convention (standard DH): frame i from frame i-1 is
 ``Rot_z(theta_i) Trans_z(d_i) Trans_x(a_i) Rot_x(alpha_i)``; joint i turns about z_{i-1}
@@ -41,7 +42,7 @@ class DHArm:
 
 
 def default_arm() -> DHArm:
-    """The default arm of SPEC section 2 (the table, typed in again; the URDF is not read)."""
+    """The default arm of docs/MODEL.md section 2 (its table typed in again; the URDF not read)."""
     return DHArm(
         d=np.array([0.30, 0.0, 0.0]),
         a=np.array([0.0, 0.28, 0.28]),

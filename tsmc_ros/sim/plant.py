@@ -1,9 +1,9 @@
-"""Simulated test bed of SPEC section 2: a PyBullet arm driven by DC motors through harmonic drives.
+"""Simulated test bed (docs/MODEL.md section 2): a PyBullet arm, DC motors, harmonic drives.
 
 Pure (PyBullet + numpy, no rclpy). The driver node and the in-process experiment backend both use
 :class:`ArmPlant` through the same calls, so they produce the same floats for the same commands.
 
-Model (SPEC eq. 3-8, per joint, joint side; G = gear ratio, motor turns per joint turn):
+Model (the paper's eq. 3-8, per joint, joint side; G = gear ratio, motor turns per joint turn):
 
     (M(q) + G^2 Jm) q_ddot + C(q, q_dot) q_dot + g(q) + (B + G^2 Bm) q_dot + Fc(q_dot)
         = G Kt i + tau_dist,          i = lag(sat(u)),   Fc(q_dot) = G fc_m tanh(q_dot / v_c)
@@ -18,7 +18,7 @@ and hands PyBullet tau = M q_ddot* + h in TORQUE_CONTROL, so PyBullet's own inte
 exactly q_ddot*. The rotor inertia enters exactly (no one-step-delayed acceleration). The friction
 is linearly implicit (the dt D term): the smoothed Coulomb slope fc/v_c = 1000 N m s/rad makes an
 explicit friction step unstable at dt = 1 ms; with friction off, D = 0 and the solve is the plain
-(M + G^2 Jm)^-1 of SPEC section 2.
+(M + G^2 Jm)^-1 of docs/MODEL.md section 2.
 
 Encoder: positions are whole counts times the resolution, y = rint((q + n) / res) * res with
 n ~ N(0, encoder_noise^2) (seeded; off by default).
@@ -66,7 +66,7 @@ def _n3(x: float) -> tuple[float, ...]:
 
 @dataclass(frozen=True)
 class PlantParams:
-    """Parameters of the simulated arm (defaults = ``config/sim_driver.yaml``, SPEC section 2).
+    """Parameters of the simulated arm (defaults = ``config/sim_driver.yaml``; docs/MODEL.md 2).
 
     Per-joint values are tuples of length n = len(joint_names), joint side unless said otherwise.
     """

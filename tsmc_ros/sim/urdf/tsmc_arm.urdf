@@ -1,7 +1,8 @@
 <?xml version="1.0"?>
 <!--
-  Default 3-joint arm of tsmc_ros SPEC section 2 (wrist lumped into link 3), written from the
-  standard DH table (frame i from frame i-1: Rot_z(theta_i) Trans_z(d_i) Trans_x(a_i) Rot_x(alpha_i)):
+  Default 3-joint arm of tsmc_ros (docs/MODEL.md section 2, wrist lumped into link 3), written
+  from the standard DH table
+  (frame i from frame i-1: Rot_z(theta_i) Trans_z(d_i) Trans_x(a_i) Rot_x(alpha_i)):
 
       joint   d (m)   a (m)   alpha
       1       0.30    0       +pi/2
