@@ -99,7 +99,7 @@ def test_static_holding_current(arm: dh.DHArm) -> None:
     """Friction off: the current holding q = 0 is sum m_i g l_i / (G Kt) over the carried links."""
     i2 = G_ACC * (1.8 * 0.16 + 1.5 * (0.28 + 0.12)) / GKT      # joint 2 carries links 2 and 3
     i3 = G_ACC * (1.5 * 0.12) / GKT
-    assert i2 == pytest.approx(1.4446, abs=1e-4)                # docs/MODEL.md 2: "about 1.4 A"
+    assert i2 == pytest.approx(1.4446, abs=1e-4)                # docs/MODEL.md §2: 1.4447 A
     hold = np.array([0.0, i2, i3])
     with make(**NO_FRICTION) as plant:
         for _ in range(300):

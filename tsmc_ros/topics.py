@@ -1,4 +1,4 @@
-"""Topic names, joint names and QoS depths shared by every node and tool (docs/MODEL.md, section 3).
+"""Topic names, joint names and QoS depths shared by every node and tool (docs/MODEL.md §3).
 
 Pure constants; importing this module does not import rclpy.
 """

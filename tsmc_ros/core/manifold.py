@@ -1,4 +1,4 @@
-"""Sliding manifolds of Section III-A (eq. 9-16), with the erratum on K1, K2 (docs/MODEL.md, 1).
+"""Sliding manifolds of Section III-A (eq. 9-16), with the erratum on K1, K2 (docs/MODEL.md §1).
 
 Notation (per joint i, arrays of shape (n,)):
 

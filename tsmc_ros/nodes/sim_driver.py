@@ -1,4 +1,4 @@
-"""``sim_driver``: the simulated test bed as a ROS 2 node (docs/MODEL.md 3, docs/ARCHITECTURE.md).
+"""``sim_driver``: the simulated test bed as a ROS 2 node (docs/MODEL.md §3, docs/ARCHITECTURE.md).
 
 Each sample k (stamp t_k = epoch + k T, integer ns): publish ``/clock`` = t_k, ``/joint_states``
 (encoder positions, effort = G Kt i delivered at the joint), ground truth (q, q_dot, applied

@@ -66,7 +66,7 @@ def _n3(x: float) -> tuple[float, ...]:
 
 @dataclass(frozen=True)
 class PlantParams:
-    """Parameters of the simulated arm (defaults = ``config/sim_driver.yaml``; docs/MODEL.md 2).
+    """Parameters of the simulated arm (defaults = ``config/sim_driver.yaml``; docs/MODEL.md §2).
 
     Per-joint values are tuples of length n = len(joint_names), joint side unless said otherwise.
     """
