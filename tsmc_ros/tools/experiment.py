@@ -24,12 +24,11 @@ import os
 import platform
 import shutil
 import signal
-import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
 import numpy as np
 
@@ -39,6 +38,8 @@ from tsmc_ros.tools.campaign.resolve import plant_overrides as plant_set
 from tsmc_ros.io.config import config_path, load_params, unflatten
 from tsmc_ros.core.controllers import CONTROLLER_TYPES
 from tsmc_ros.errors import NodeStartError, SpecError, TsmcError
+from tsmc_ros.tools import procs
+from tsmc_ros.tools.procs import Child, ros_env
 
 DEFAULT_DURATION = 8 * np.pi          # s: two periods of the slowest reference sinusoid (0.5 rad/s)
 RECORDER_READY = 'tsmc_recorder: ready'  # printed by tsmc_ros.nodes.recorder once subscribed
@@ -47,7 +48,7 @@ CONTROLLER_TOPICS = (topics.CURRENT_CMD, topics.REFERENCE, topics.TRACKING,
                      topics.CONTROL_TERMS, topics.NETWORK)
 BACKENDS = ('ros', 'composed', 'inprocess')
 
-# Robustness scenarios (issue: faults and robustness): plant parameter overrides.
+# Robustness scenarios: plant parameter overrides.
 SCENARIOS: dict[str, dict[str, Any]] = {
     'nominal': {},
     'payload': {'payload_mass': 0.5},
@@ -58,64 +59,9 @@ SCENARIOS: dict[str, dict[str, Any]] = {
 }
 
 
-def ros_env(domain_id: int | None = None) -> dict[str, str]:
-    """Environment for the run's processes: loopback DDS and one domain id."""
-    env = dict(os.environ)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env.pop('ROS_STATIC_PEERS', None)
-    if domain_id is not None:
-        env['ROS_DOMAIN_ID'] = str(domain_id)
-    elif 'ROS_DOMAIN_ID' not in env:
-        env['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 100)
-    env['PYTHONUNBUFFERED'] = '1'
-    env.setdefault('MPLBACKEND', 'Agg')
-    return env
-
-
-@dataclass
-class Proc:
-    """A child process of the run with its log file."""
-
-    name: str
-    popen: subprocess.Popen[bytes]
-    log_path: Path
-    log: TextIO
-
-    def alive(self) -> bool:
-        return self.popen.poll() is None
-
-    def log_text(self) -> str:
-        self.log.flush()
-        try:
-            return self.log_path.read_text(errors='replace')
-        except OSError:
-            return ''
-
-    def tail(self, lines: int = 15) -> str:
-        return '\n'.join(self.log_text().splitlines()[-lines:])
-
-    def stop(self, sig: int = signal.SIGINT, timeout: float = 15.0) -> int:
-        if self.alive():
-            self.popen.send_signal(sig)
-            try:
-                self.popen.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.popen.kill()
-                self.popen.wait(5)
-        self.log.close()
-        return int(self.popen.returncode)
-
-
-def start(name: str, args: list[str], env: dict[str, str], log_dir: Path) -> Proc:
-    log_dir.mkdir(parents=True, exist_ok=True)
-    path = log_dir / f'{name}.log'
-    fh = path.open('w')
-    cmd = [sys.executable, '-m', 'tsmc_ros.cli', *args]
-    fh.write('$ ' + ' '.join(cmd) + '\n')
-    fh.flush()
-    popen = subprocess.Popen(cmd, env=env, stdout=fh, stderr=subprocess.STDOUT,
-                             stdin=subprocess.DEVNULL)
-    return Proc(name, popen, path, fh)
+def start(name: str, args: list[str], env: dict[str, str], log_dir: Path) -> Child:
+    """Child ``name`` of the run, its log ``log_dir/<name>.log``."""
+    return procs.start(name, args, env, log_dir / f'{name}.log')
 
 
 def _ros_args(params: dict[str, Any]) -> list[str]:
@@ -186,37 +132,34 @@ class DiagnosticsMonitor:
         rclpy.shutdown(context=self.ctx)
 
 
-def _wait_for_line(proc: Proc, text: str, timeout: float) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if text in proc.log_text():
-            return
-        if not proc.alive():
-            raise NodeStartError(f'{proc.name} exited with code {proc.popen.returncode} before '
-                                 f'it was ready; its log ({proc.log_path}):\n{proc.tail()}')
-        time.sleep(0.05)
+def _wait_for_line(proc: Child, text: str, timeout: float) -> None:
+    if procs.wait_for_text(proc, text, timeout):
+        return
+    if proc.returncode is not None:
+        raise NodeStartError(f'{proc.name} exited with code {proc.popen.returncode} before '
+                             f'it was ready; its log ({proc.log_path}):\n{proc.tail(15)}')
     raise NodeStartError(f'{proc.name} not ready after {timeout:.0f} s (waited for "{text}"); '
-                         f'its log ({proc.log_path}):\n{proc.tail()}')
+                         f'its log ({proc.log_path}):\n{proc.tail(15)}')
 
 
-def _wait_for_matched(rec: Proc, names: tuple[str, ...], timeout: float,
-                      others: list[Proc]) -> None:
+def _wait_for_matched(rec: Child, names: tuple[str, ...], timeout: float,
+                      others: list[Child]) -> None:
     """Wait until the recorder printed a matched publisher for every topic in ``names``."""
     end = time.monotonic() + timeout
     missing = list(names)
     while time.monotonic() < end:
-        text = rec.log_text()
+        text = rec.text()
         missing = [t for t in names if f'matched {t} publishers=' not in text]
         if not missing:
             return
         for p in (rec, *others):
             if not p.alive():
                 raise NodeStartError(f'{p.name} exited with code {p.popen.returncode} during '
-                                     f'start-up; its log ({p.log_path}):\n{p.tail()}')
+                                     f'start-up; its log ({p.log_path}):\n{p.tail(15)}')
         time.sleep(0.02)
     raise NodeStartError(f'the recorder did not match publishers of {missing} within '
                          f'{timeout:.0f} s; controller or DDS discovery failed. Recorder log '
-                         f'({rec.log_path}):\n{rec.tail()}')
+                         f'({rec.log_path}):\n{rec.tail(15)}')
 
 
 def run_ros(controller: str, args: argparse.Namespace, bag: Path, plant_overrides: dict[str, Any],
@@ -225,7 +168,7 @@ def run_ros(controller: str, args: argparse.Namespace, bag: Path, plant_override
     log_dir = args.out / 'logs' / bag.name
     meta = {'scenario': args.scenario, 'backend': args.backend, 'mode': args.mode,
             'duration': args.duration, 'overrides': args.overrides}
-    procs: list[Proc] = []
+    children: list[Child] = []
     try:
         rec = start('recorder', ['recorder', '--ros-args', *_ros_args({
             'output': str(bag), 'overwrite': True, 'run_name': controller,
@@ -233,7 +176,7 @@ def run_ros(controller: str, args: argparse.Namespace, bag: Path, plant_override
             'metadata_json': json.dumps(meta),
             **({'urdf': plant_overrides['urdf']} if plant_overrides.get('urdf') else {})})],
             env, log_dir)
-        procs.append(rec)
+        children.append(rec)
         _wait_for_line(rec, RECORDER_READY, args.startup_timeout)
         driver_params = {'mode': args.mode, 'duration': float(args.duration), 'seed': args.seed,
                          'wait_for_subscribers': 2, 'wait_for_recorder': True,
@@ -247,31 +190,31 @@ def run_ros(controller: str, args: argparse.Namespace, bag: Path, plant_override
             drv = start('composed', ['composed', '--controller-args', *ctrl_args,
                                      '--driver-args', '--ros-args',
                                      *_ros_args(driver_params)], env, log_dir)
-            procs.append(drv)
+            children.append(drv)
             # composed: the driver waits for the recorder's matched /joint_states reader; the
             # controller's writers live in the same participant, matched in the same exchange.
             _wait_for_matched(rec, CONTROLLER_TOPICS, args.startup_timeout, [drv])
         else:
             ctrl = start('controller', ['controller', *ctrl_args], env, log_dir)
-            procs.append(ctrl)
+            children.append(ctrl)
             _wait_for_matched(rec, CONTROLLER_TOPICS, args.startup_timeout, [ctrl])
             drv = start('sim_driver', ['sim-driver', '--ros-args', *_ros_args(driver_params)],
                         env, log_dir)
-            procs.append(drv)
+            children.append(drv)
         t0 = time.monotonic()
         last_report = t0
         deadline = t0 + args.run_timeout
         monitor = DiagnosticsMonitor(env)
         while drv.alive():
             monitor.spin(0.05)
-            for p in procs:
+            for p in children:
                 if p is not drv and not p.alive():
                     raise NodeStartError(f'{p.name} died (exit code {p.popen.returncode}) during '
                                          f'the {controller} run; its log ({p.log_path}):\n'
-                                         f'{p.tail()}')
+                                         f'{p.tail(15)}')
             if time.monotonic() > deadline:
                 raise NodeStartError(f'{controller} run did not finish within '
-                                     f'{args.run_timeout:.0f} s; driver log:\n{drv.tail()}')
+                                     f'{args.run_timeout:.0f} s; driver log:\n{drv.tail(15)}')
             if time.monotonic() - last_report > 5.0:
                 last_report = time.monotonic()
                 sim = float(monitor.values.get('sim_time', 'nan'))
@@ -282,11 +225,11 @@ def run_ros(controller: str, args: argparse.Namespace, bag: Path, plant_override
         wall = time.monotonic() - t0
         if drv.popen.returncode != 0:
             raise NodeStartError(f'{drv.name} exited with code {drv.popen.returncode}; its log '
-                                 f'({drv.log_path}):\n{drv.tail()}')
+                                 f'({drv.log_path}):\n{drv.tail(15)}')
         time.sleep(0.3)          # let the recorder take the last messages off the wire
     finally:
-        for p in reversed(procs):
-            rc = p.stop(signal.SIGINT)
+        for p in reversed(children):
+            rc = p.stop(signal.SIGINT, 15.0)
             if rc not in (0, -signal.SIGINT) and p.name == 'recorder':
                 print(f'warning: recorder exited with {rc}; log {p.log_path}', file=sys.stderr)
     return RunResult(controller, bag, wall, float(args.duration))

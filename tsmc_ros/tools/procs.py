@@ -1,0 +1,132 @@
+"""Child processes of the tools (``tsmc experiment``, ``tsmc bench``): their environment, their
+log file, and their resource usage.
+
+Every child runs ``python -m tsmc_ros.cli <args>`` with this interpreter, its stdout and stderr
+in one log file, and DDS on loopback (:func:`ros_env`). A child is reaped with ``wait4`` so that
+its peak resident memory and CPU time are known once it has exited.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+
+def ros_env(domain_id: int | None = None) -> dict[str, str]:
+    """Environment for the children: loopback DDS and one domain id (``domain_id``, else the
+    caller's ``ROS_DOMAIN_ID``, else one derived from this process id)."""
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.pop('ROS_STATIC_PEERS', None)
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+    elif 'ROS_DOMAIN_ID' not in env:
+        env['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 100)
+    env['PYTHONUNBUFFERED'] = '1'
+    env.setdefault('MPLBACKEND', 'Agg')
+    return env
+
+
+@dataclass
+class Child:
+    """A child process with its log file; reaped with ``wait4`` to get its rusage."""
+
+    name: str
+    popen: subprocess.Popen[bytes]
+    log_path: Path
+    log: TextIO
+    t_start: float
+    returncode: int | None = None
+    maxrss_mb: float = float('nan')
+    cpu_s: float = float('nan')
+    wall_s: float = float('nan')
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            pid, status, ru = os.wait4(self.popen.pid, os.WNOHANG)
+            if pid:
+                self._reaped(status, ru)
+        return self.returncode
+
+    def _reaped(self, status: int, ru: Any) -> None:
+        self.returncode = os.waitstatus_to_exitcode(status)
+        self.popen.returncode = self.returncode   # Popen must not reap it again
+        self.maxrss_mb = ru.ru_maxrss / 1024.0    # Linux: KiB
+        self.cpu_s = ru.ru_utime + ru.ru_stime
+        self.wall_s = time.monotonic() - self.t_start
+        self.log.close()
+
+    def alive(self) -> bool:
+        return self.poll() is None
+
+    def wait(self, timeout: float) -> int:
+        end = time.monotonic() + timeout
+        while self.poll() is None:
+            if time.monotonic() > end:
+                raise TimeoutError(f'{self.name} still running after {timeout:.0f} s')
+            time.sleep(0.02)
+        assert self.returncode is not None
+        return self.returncode
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 20.0) -> int:
+        """Send ``sig``, wait up to ``timeout`` s, then kill; the exit code."""
+        if self.poll() is None:
+            self.popen.send_signal(sig)
+            try:
+                self.wait(timeout)
+            except TimeoutError:
+                self.popen.kill()
+                self.wait(10.0)
+        assert self.returncode is not None
+        return self.returncode
+
+    def cpu_now(self) -> float:
+        """CPU seconds (user + system) used so far, from /proc (NaN once reaped)."""
+        try:
+            fields = Path(f'/proc/{self.popen.pid}/stat').read_text().rsplit(')', 1)[1].split()
+        except OSError:
+            return float('nan')
+        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+    def text(self) -> str:
+        """Everything the child has written to its log so far."""
+        if not self.log.closed:
+            self.log.flush()
+        try:
+            return self.log_path.read_text(errors='replace')
+        except OSError:
+            return ''
+
+    def tail(self, n: int = 20) -> str:
+        return '\n'.join(self.text().splitlines()[-n:])
+
+
+def start(name: str, args: list[str], env: dict[str, str], log_path: Path) -> Child:
+    """Start ``tsmc <args>`` as child ``name``, its output (and the command line) in
+    ``log_path``."""
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    fh = log_path.open('w')
+    cmd = [sys.executable, '-m', 'tsmc_ros.cli', *args]
+    fh.write('$ ' + ' '.join(cmd) + '\n')
+    fh.flush()
+    popen = subprocess.Popen(cmd, env=env, stdout=fh, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL)
+    return Child(name, popen, log_path, fh, time.monotonic())
+
+
+def wait_for_text(child: Child, text: str, timeout: float) -> bool:
+    """True as soon as ``text`` is in the child's log; False if the child exited first
+    (``child.returncode`` is set) or ``timeout`` s passed (it is None)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if text in child.text():
+            return True
+        if not child.alive():
+            return False
+        time.sleep(0.05)
+    return False
