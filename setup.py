@@ -21,7 +21,7 @@ EXECUTABLES = {
     'metrics': 'tsmc_ros.tools.metrics_cli:main',
     'experiment': 'tsmc_ros.tools.experiment:main',
     'composed': 'tsmc_ros.nodes.composed:main',
-    'bench': 'tsmc_ros.tools.bench.suite:main',
+    'bench': 'tsmc_ros.tools.bench.cli:main',
     'viz': 'tsmc_ros.nodes.viz:main',
     'campaign': 'tsmc_ros.tools.campaign.cli:main',
     'tune': 'tsmc_ros.tools.tuning.tune:main',

@@ -21,7 +21,7 @@ SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     'replay': ('tsmc_ros.nodes.replay', 'main', 'republish a bag with its original timing'),
     'metrics': ('tsmc_ros.tools.metrics_cli', 'main', "the paper's indices and figures from bags"),
     'experiment': ('tsmc_ros.tools.experiment', 'main', "run the paper's Section IV experiment"),
-    'bench': ('tsmc_ros.tools.bench.suite', 'main', 'benchmarks of the loop against machine limits'),
+    'bench': ('tsmc_ros.tools.bench.cli', 'main', 'benchmarks of the loop against machine limits'),
     'viz': ('tsmc_ros.nodes.viz', 'main', 'the arm live in Foxglove (WebSocket server on 127.0.0.1)'),
     'campaign': ('tsmc_ros.tools.campaign.cli', 'main',
                  'many runs (sweeps, Monte Carlo) on Dask, resumable, with statistics'),

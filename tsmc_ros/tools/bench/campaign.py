@@ -1,7 +1,7 @@
 """``tsmc bench campaign``: throughput and cost of campaigns, beside their ceilings, in one run.
 
-Rows (written as the section "Campaigns" at the end of ``BENCHMARKS.md``; the rest of the file
-is kept):
+Rows (written as the section "Campaigns" at the end of ``docs/BENCHMARKS.md``; the rest of the
+file is kept):
 
 1. throughput of the same runs (``--runs``, default 24 runs of 8 s sim time: 3 controllers x 8
    seeds with a random Kt) three ways, each pool started and warmed up (one run per worker)
@@ -37,6 +37,9 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
+
+from tsmc_ros.tools.bench import report
+from tsmc_ros.tools.bench.report import DEFAULT_OUT, check_out
 
 SECTION = '## Campaigns'
 # distributed.nanny.pre-spawn-environ: what every Dask worker process starts with
@@ -223,14 +226,12 @@ def render(res: dict[str, Any], started: datetime, wall: float) -> str:
 
 def with_section(text: str, path: Path) -> str:
     """``text`` (a new BENCHMARKS.md) with the "Campaigns" section of ``path`` kept."""
-    from tsmc_ros.tools.bench.suite import keep_sections
-    return keep_sections(text, path, (SECTION,))
+    return report.keep_sections(text, path, (SECTION,))
 
 
 def write_section(section: str, path: Path) -> None:
     """Replace (or append) the "Campaigns" section of ``path``."""
-    from tsmc_ros.tools.bench.suite import write_section as write
-    write(path, SECTION, section)
+    report.write_section(path, SECTION, section)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -241,11 +242,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--workers', type=int, default=None, help='processes (default: cores)')
     ap.add_argument('--paper-runs', type=int, default=102,
                     help='runs of the 8 pi s campaign (0 = skip)')
-    ap.add_argument('--out', type=Path, default=Path('BENCHMARKS.md'))
+    ap.add_argument('--out', type=Path, default=DEFAULT_OUT)
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     if args.runs < 1 or args.repeat < 1 or not (args.duration > 0) or args.paper_runs < 0 or \
             (args.workers is not None and args.workers < 1):
         ap.error('--runs, --repeat, --workers >= 1, --duration > 0, --paper-runs >= 0')
+    check_out(ap, args.out)
     started = datetime.now(timezone.utc)
     t0 = time.perf_counter()
     res = measure(args)

@@ -17,7 +17,7 @@ and the bag. This benchmark measures, in one process and one run, per controller
 Each figure is the median over ``--repeat`` repetitions (min and max beside it); the repetitions
 interleave the parts and the runs, so both see the same machine. A cProfile of three index-only
 runs says where the time goes. The report is printed and written as the section "Index-only runs"
-of ``--out`` (BENCHMARKS.md): the section is replaced if present, else appended at the end.
+of ``--out`` (docs/BENCHMARKS.md): the section is replaced if present, else appended at the end.
 """
 from __future__ import annotations
 
@@ -35,7 +35,10 @@ from typing import Any, Callable
 import numpy as np
 
 from tsmc_ros import __version__
-from tsmc_ros.tools.bench.suite import CONTROLLERS, Row, cpu_times, machine, steal_share
+from tsmc_ros.tools.bench.common import CONTROLLERS
+from tsmc_ros.tools.bench import report
+from tsmc_ros.tools.bench.report import DEFAULT_OUT, check_out
+from tsmc_ros.tools.bench.stats import Row, cpu_times, machine, steal_share
 
 SECTION = '## Index-only runs'
 WARMUP = 100            # samples run before the parts are timed
@@ -369,8 +372,7 @@ def render(cfg: FastrunConfig, reps: list[dict[str, dict[str, float]]], prof: Pr
 
 def write_section(path: Path, section: str) -> None:
     """Replace the section (its heading up to the next ``## `` heading) or append it."""
-    from tsmc_ros.tools.bench.suite import write_section as write
-    write(path, SECTION, section)
+    report.write_section(path, SECTION, section)
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -383,7 +385,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                     help='samples timed per controller for the parts (default: those of a run)')
     ap.add_argument('--controllers', default=','.join(CONTROLLERS),
                     help='comma-separated subset of tsmc,lsmc,pd')
-    ap.add_argument('--out', type=Path, default=Path('BENCHMARKS.md'),
+    ap.add_argument('--out', type=Path, default=DEFAULT_OUT,
                     help='report file: its section "Index-only runs" is replaced or appended')
     args = ap.parse_args(argv)
     if args.repeat < 1:
@@ -398,11 +400,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         ap.error(f'--controllers: unknown {bad or args.controllers!r}; choose from '
                  f'{",".join(CONTROLLERS)}')
     args.controllers = ctrls
+    check_out(ap, args.out)
     return args
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``tsmc bench --item fastrun [--repeat N] [--duration S] [--out BENCHMARKS.md]``."""
+    """``tsmc bench --item fastrun [--repeat N] [--duration S] [--out docs/BENCHMARKS.md]``."""
     args = parse_args(sys.argv[1:] if argv is None else list(argv))
     cfg = FastrunConfig(repeat=args.repeat, duration=args.duration, part_samples=args.samples,
                         profile_duration=min(4.0, args.duration), controllers=args.controllers)

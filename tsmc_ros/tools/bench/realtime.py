@@ -1,0 +1,111 @@
+"""Item 4: realtime mode at 1 kHz with the recorder on: achieved rate, period jitter
+p50/p99/max and deadline-miss rate, beside the bare deadline loop (:mod:`.bare_loop`) run just
+before it; both again with ``sched_priority`` (SCHED_FIFO) for the driver, the controller and
+the bare loop. The same run gives the recorder's figures (item 5, :mod:`.recorder`)."""
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from tsmc_ros.tools.bench import recorder
+from tsmc_ros.tools.bench.common import BenchConfig, BenchError, Runner, check, wait_line
+from tsmc_ros.tools.bench.driver import ctrl_args, driver_params, driver_result
+from tsmc_ros.tools.bench.stats import Rep, Row, column, jitter_us
+
+
+def measure(runner: Runner, r: int, priority: int = 0) -> dict[str, Any]:
+    """Driver (realtime), controller and recorder; ``priority`` > 0: driver and controller
+    with ``sched_priority:=priority`` (the recorder keeps normal scheduling)."""
+    from tsmc_ros.nodes.recorder import READY_TEXT
+
+    cfg = runner.cfg
+    bag = runner.workdir / f'realtime_bag_p{priority}_{r}'
+    res = runner.workdir / f'realtime_p{priority}_{r}.json'
+    label = 'realtime' if priority == 0 else f'realtime SCHED_FIFO {priority}'
+    prio = ['-p', f'sched_priority:={priority}']
+    rec = runner.start('recorder', ['recorder', '--ros-args', '-p', f'output:={bag}',
+                                    '-p', 'overwrite:=true', '-p', 'run_name:=bench',
+                                    '-p', 'controller_type:=tsmc'])
+    ctrl = drv = None
+    samples: list[tuple[float, float, float, float]] = []   # wall, cpu rec, ctrl, drv
+    try:
+        wait_line(rec, READY_TEXT.split('{')[0].strip(), 60.0)
+        ctrl = runner.start('controller', ['controller', *ctrl_args(), *prio])
+        # The driver only waits for its own peers; give the recorder time to match the
+        # controller's publishers too, so the first commands are recorded.
+        wait_line(ctrl, 'active: answering', 60.0)
+        time.sleep(1.0)
+        drv = runner.role('sim_driver', 'driver', res, '--', *driver_params(
+            'realtime', cfg.realtime_duration, 2), *prio)
+        end = time.monotonic() + cfg.realtime_duration + 120.0
+        while drv.alive():
+            if time.monotonic() > end:
+                raise BenchError(f'realtime run overran; driver log:\n{drv.tail()}')
+            if 'realtime at' in drv.text() or samples:
+                samples.append((time.monotonic(), rec.cpu_now(), ctrl.cpu_now(),
+                                drv.cpu_now()))
+            time.sleep(0.25)
+        check(drv, 'realtime sim_driver')
+        time.sleep(0.3)
+    finally:
+        if ctrl is not None:
+            ctrl.stop()
+        rec.stop()
+    check(rec, 'recorder')
+    runner.record_mem(drv, f'{label}: sim_driver')
+    runner.record_mem(ctrl, f'{label}: controller')
+    runner.record_mem(rec, f'{label}: recorder')
+    d = driver_result(res)
+    d['fifo_applied'] = float('SCHED_FIFO priority' in drv.text()
+                              and 'SCHED_FIFO priority' in ctrl.text())
+    d['jitter'] = jitter_us(d['k'], d['t'])
+    steps = max(d['counts'].get('steps', 0), 1)
+    d['miss_rate'] = d['counts'].get('deadline_misses', 0) / steps
+    d['bag'] = str(bag)
+    d.update(recorder.figures(rec.text(), bag, len(d['k'])))
+    d['cpu_share'] = recorder.cpu_shares(samples)
+    return d
+
+
+def _jitter_rows(reps: list[Rep], key: str, rate_label: str, label: str) -> list[Row]:
+    """Achieved rate and period jitter p50 / p99 / max of the run stored under ``key``."""
+    def j(q: str) -> list[float]:
+        return column(reps, lambda r: r[key]['jitter'][q])
+    return [Row('4', f'{rate_label}: achieved rate', 'Hz', j('rate'), fmt='.1f'),
+            Row('4', f'{label}: period jitter p50', 'us', j('p50'), fmt='.1f'),
+            Row('4', f'{label}: period jitter p99', 'us', j('p99'), fmt='.0f'),
+            Row('4', f'{label}: period jitter max', 'us', j('max'), fmt='.0f')]
+
+
+def rows(reps: list[Rep], cfg: BenchConfig) -> list[Row]:
+    def col(f: Any) -> list[float]:
+        return column(reps, f)
+
+    return [
+        *_jitter_rows(reps, 'realtime', 'realtime 1 kHz + recorder', 'realtime'),
+        Row('4', 'realtime: deadline-miss rate', '%',
+            col(lambda r: 100 * r['realtime']['miss_rate']), '<= bare + 1 pp',
+            None, '.3f'),
+        *_jitter_rows(reps, 'bare', 'ceiling: bare deadline loop', 'bare loop'),
+        Row('4', 'bare loop: miss rate', '%', col(lambda r: 100 * r['bare']['miss_rate']),
+            fmt='.3f'),
+        Row('4', 'realtime miss rate - bare miss rate', 'pp',
+            col(lambda r: 100 * (r['realtime']['miss_rate'] - r['bare']['miss_rate'])),
+            '<= 1', lambda v: v <= 1.0, '.3f'),
+        Row('4', f'with sched_priority {cfg.fifo_priority} (SCHED_FIFO) for driver and '
+            'controller: realtime deadline-miss rate', '%',
+            col(lambda r: 100 * r['realtime_fifo']['miss_rate']), fmt='.3f'),
+        Row('4', 'SCHED_FIFO applied to driver, controller and bare loop (1 = yes)', '',
+            col(lambda r: min(r['realtime_fifo']['fifo_applied'],
+                              r['bare_fifo']['fifo_applied'])), fmt='.0f'),
+        Row('4', 'SCHED_FIFO: realtime period jitter p99', 'us',
+            col(lambda r: r['realtime_fifo']['jitter']['p99']), fmt='.0f'),
+        Row('4', 'SCHED_FIFO: bare loop miss rate (same priority)', '%',
+            col(lambda r: 100 * r['bare_fifo']['miss_rate']), fmt='.3f'),
+        Row('4', 'SCHED_FIFO: realtime miss rate - bare miss rate', 'pp',
+            col(lambda r: 100 * (r['realtime_fifo']['miss_rate']
+                                 - r['bare_fifo']['miss_rate'])),
+            '<= 1', lambda v: v <= 1.0, '.3f'),
+        Row('4', 'SCHED_FIFO: recorder drops (recorder at normal priority)', 'messages',
+            col(lambda r: r['realtime_fifo']['rec_drops']), '0', lambda v: v == 0, '.0f'),
+    ]
