@@ -1,16 +1,25 @@
-"""Smoke test of ``tsmc bench --quick``: the whole benchmark runs end to end over real rclpy,
-PyBullet and MCAP, and the report has every row with numbers that parse. No speed assertions:
-speed belongs to the benchmark itself, not to a unit test on a shared machine."""
+"""``tsmc bench``: a smoke test of ``--quick`` (the whole benchmark runs end to end over real
+rclpy, PyBullet and MCAP, and the report has every row with numbers that parse), and unit tests
+of its pure parts (statistics, rows, report sections, the child-process wrapper). No speed
+assertions: speed belongs to the benchmark itself, not to a unit test on a shared machine."""
 from __future__ import annotations
 
 import math
+import os
 import re
+import signal
 import subprocess
+from datetime import datetime, timezone
 from pathlib import Path
 
-from conftest import tsmc_cmd
+import pytest
 
-# (item, measurement) of every row the issue asks for; peak-memory rows checked separately.
+from conftest import tsmc_cmd
+from tsmc_ros.tools import procs
+from tsmc_ros.tools.bench import cli, memory, recorder, report, stats
+from tsmc_ros.tools.bench.common import PERIOD_NS, BenchConfig
+
+# (item, measurement) of every row the report must have; peak-memory rows checked separately.
 EXPECTED_ROWS = [
     ('1', 'lockstep, separate processes'),
     ('1', 'lockstep, separate processes: real-time factor'),
@@ -101,3 +110,186 @@ def test_bench_quick_writes_full_table(tmp_path: Path, ros_env: dict[str, str]) 
 
 def lo_le(lo: float, med: float, hi: float) -> bool:
     return lo <= med <= hi
+
+
+# ---------------------------------------------------------------- statistics
+
+US = 1000      # ns
+
+
+def test_loop_rate_is_samples_over_the_published_span() -> None:
+    k = [5, 6, 7, 9, 10]                      # sample 8 skipped: k counts it, t spans it
+    t = [0, 1_000_000, 2_000_000, 4_000_000, 5_000_000]
+    assert stats.loop_rate(k, t) == pytest.approx(1000.0)
+    assert stats.loop_rate([0, 1], [0, 2_000_000]) == pytest.approx(500.0)
+    assert math.isnan(stats.loop_rate([0], [0]))
+    assert math.isnan(stats.loop_rate([0, 1], [5, 5]))
+
+
+def test_jitter_counts_consecutive_samples_only() -> None:
+    k = [0, 1, 2, 3, 5, 6]
+    # deviations of consecutive pairs: 10, 30, 0 us; the pair 3 -> 5 (a skipped sample) is
+    # not a period; 5 -> 6: 20 us early
+    t = [0, PERIOD_NS + 10 * US, 2 * PERIOD_NS + 40 * US, 3 * PERIOD_NS + 40 * US,
+         5 * PERIOD_NS, 6 * PERIOD_NS - 20 * US]
+    j = stats.jitter_us(k, t)
+    assert j['p50'] == pytest.approx(15.0)            # median of 10, 30, 0, 20
+    assert j['max'] == pytest.approx(30.0)
+    assert 20.0 < j['p99'] <= 30.0
+    assert j['rate'] == pytest.approx(5 / (t[-1] * 1e-9))
+    assert all(math.isnan(v) for v in stats.jitter_us([0, 1], [0, PERIOD_NS]).values())
+
+
+def test_lockstep_split_pairs_each_sample_with_its_command() -> None:
+    t = [0, 400 * US, 800 * US, 1300 * US]            # sample k goes out
+    tc = [300 * US, 700 * US, 1000 * US]              # its command is in
+    split = stats.lockstep_split_us(t, tc)
+    assert split['out_to_cmd'] == pytest.approx(300.0)          # 300, 300, 200
+    assert split['cmd_to_next'] == pytest.approx(100.0)         # 100, 100, 300
+    assert all(math.isnan(v) for v in stats.lockstep_split_us([0, 1], [0]).values())
+
+
+def test_row_median_cells_and_verdict() -> None:
+    row = stats.Row('1', 'x', 'us', [3.0, math.nan, 1.0, 2.0], '<= 2', lambda v: v <= 2.0, '.1f')
+    assert row.median == 2.0 and row.cell(row.median) == '2.0' and row.cell(math.nan) == '-'
+    assert row.verdict() == 'met'
+    assert stats.Row('1', 'x', 'us', [2.5], '<= 2', lambda v: v <= 2.0).verdict() == '**not met**'
+    assert stats.Row('1', 'x', 'us', [math.nan], '<= 2', lambda v: v <= 2.0).verdict() == \
+        'not measured'
+    assert stats.Row('1', 'x', 'us', [1.0]).verdict() == ''
+
+
+def test_column_gives_nan_where_a_repetition_lacks_the_value() -> None:
+    reps = [{'a': {'rate': 4.0}}, {'a': {}}, {'a': {'rate': 0.0}}]
+    vals = stats.column(reps, lambda r: 8.0 / r['a']['rate'])
+    assert vals[0] == 2.0 and math.isnan(vals[1]) and math.isnan(vals[2])   # missing, 1 / 0
+
+
+def test_steal_share_from_two_proc_stat_readings() -> None:
+    a = [100, 0, 50, 800, 10, 0, 0, 5]
+    b = [160, 0, 70, 900, 10, 0, 0, 15]          # +60 user, +20 system, +100 idle, +10 steal
+    steal, busy = stats.steal_share(a, b)
+    assert steal == pytest.approx(10 / 190) and busy == pytest.approx(90 / 190)
+    assert all(math.isnan(v) for v in stats.steal_share(a, a))
+    assert len(stats.cpu_times()) == 8 and sum(stats.cpu_times()) > 0
+
+
+def test_recorder_cpu_share_skips_the_first_fifth() -> None:
+    # (wall, recorder, controller, driver CPU s); the first samples (start-up) are skipped
+    samples = [(float(i), 0.5 * i + (5.0 if i == 0 else 0.0), 0.25 * i, 0.1 * i)
+               for i in range(10)]
+    share = recorder.cpu_shares(samples)
+    assert share == pytest.approx({'recorder': 0.5, 'controller': 0.25, 'sim_driver': 0.1})
+    assert all(math.isnan(v) for v in recorder.cpu_shares(samples[:3]).values())
+
+
+def test_memory_rows_keep_the_order_labels_were_recorded() -> None:
+    rows = memory.rows({'b': [2.0, 4.0], 'a': [1.0]})
+    assert [(r.item, r.name, r.unit, r.median) for r in rows] == [
+        ('8', 'peak RSS: b', 'MB', 3.0), ('8', 'peak RSS: a', 'MB', 1.0)]
+
+
+# ---------------------------------------------------------------- report
+
+
+def test_write_section_replaces_in_place_or_appends(tmp_path: Path) -> None:
+    f = tmp_path / 'B.md'
+    report.write_section(f, '## B', '## B\n\nfirst\n')          # new file
+    assert f.read_text() == '## B\n\nfirst\n'
+    f.write_text('# top\n\n## A\n\na\n\n## B\n\nold\n\n## C\n\nc\n')
+    report.write_section(f, '## B', '## B\n\nnew\n')
+    assert f.read_text() == '# top\n\n## A\n\na\n\n## B\n\nnew\n\n## C\n\nc\n'
+    report.write_section(f, '## D', '## D\n\nd')
+    assert f.read_text().endswith('## C\n\nc\n\n## D\n\nd\n')
+    report.write_section(f, '## A', '## A\n\nA2\n')               # a heading prefix of none
+    assert f.read_text().count('## A\n') == 1 and 'A2' in f.read_text()
+    assert not (tmp_path / 'B.md.tmp').exists()
+
+
+def test_keep_sections_carries_the_items_sections_over(tmp_path: Path) -> None:
+    f = tmp_path / 'B.md'
+    assert report.keep_sections('# new\n', f) == '# new\n'             # no old file
+    f.write_text('# old\n\n## Index-only runs\n\nfast\n\n## Campaigns\n\ncamp\n')
+    assert report.keep_sections('# new\n\nrows\n', f) == \
+        '# new\n\nrows\n\n## Index-only runs\n\nfast\n\n## Campaigns\n\ncamp\n'
+    # a section the new text has already is not doubled
+    text = report.keep_sections('# new\n\n## Campaigns\n\nmine\n', f)
+    assert text.count('## Campaigns') == 1 and 'mine' in text and 'camp' not in text
+
+
+def _composed_rows(composed_rtf: float) -> list[stats.Row]:
+    return [stats.Row('2', 'lockstep, composed: real-time factor', 'x', [composed_rtf, 7.0],
+                      '>= 5', lambda v: v >= 5.0, '.2f'),
+            stats.Row('8', 'peak RSS: x', 'MB', [100.0], fmt='.0f')]
+
+
+def test_render_writes_the_table_and_a_limit_for_each_missed_target() -> None:
+    cfg = BenchConfig.quick_config()
+    m = {'host': 'h', 'cores': 2, 'cpu': 'c', 'os': 'o', 'python': '3', 'load': (1.0, 2.0, 3.0)}
+    when = datetime(2026, 1, 2, 3, 4, tzinfo=timezone.utc)
+    text = report.render(_composed_rows(3.0), cfg, m, m, 0.01, 0.5, when, 12.0)
+    assert text.startswith('# tsmc_ros benchmarks\n\nGenerated by `tsmc bench --quick --repeat 1`')
+    assert '2026-01-02 03:04 UTC, 12 s wall' in text and 'CPU busy 50 %' in text
+    assert '| 2 | lockstep, composed: real-time factor | x | 5.00 | 3.00 | 7.00 | >= 5 | ' \
+           'met |' in text                                         # median 5.0 meets >= 5
+    assert '| 8 | peak RSS: x | MB | 100 | 100 | 100 |  |  |' in text
+    assert '- none: every target was met in this run.' in text
+    missed = report.render(_composed_rows(1.0), cfg, m, m, 0.01, 0.5, when, 12.0)
+    assert '**not met**' in missed and '- (2) composed 4.00x' in missed
+    assert 'every target was met' not in missed
+    for heading in ('## Definitions', '## What limits the missed targets',
+                    '## What profiling found and fixed'):
+        assert missed.count(heading) == 1
+
+
+def test_bench_out_in_a_missing_directory_exits_2_before_measuring(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+        ) -> None:
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        cli.main(['--quick'])                         # default docs/BENCHMARKS.md, no docs/
+    assert exc.value.code == 2
+    assert 'directory docs does not exist' in capsys.readouterr().err
+    (tmp_path / 'docs').mkdir()
+    assert cli.parse_args([]).out == Path('docs/BENCHMARKS.md')
+    for argv in (['--out', 'none/B.md'], ['fastrun', '--out', 'none/B.md'],
+                 ['campaign', '--out', 'none/B.md']):
+        with pytest.raises(SystemExit) as exc:
+            cli.main(argv)
+        assert exc.value.code == 2, argv
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['docs']      # nothing written
+
+
+# ---------------------------------------------------------------- child processes
+
+
+def test_child_is_reaped_with_its_rusage_and_log(tmp_path: Path) -> None:
+    env = procs.ros_env(61)
+    log = tmp_path / 'logs' / 'bad_role.log'
+    c = procs.start('bad_role', ['bench', '--role', 'nope', '--result', str(tmp_path / 'r'),
+                                 '--'], env, log)
+    assert procs.wait_for_text(c, 'unknown role', 120.0)
+    assert c.wait(60.0) == 2 and not c.alive() and c.popen.returncode == 2
+    assert c.log.closed and c.maxrss_mb > 5 and c.cpu_s > 0 and c.wall_s > 0
+    assert c.text().startswith('$ ') and "tsmc bench: unknown role 'nope'" in c.tail(1)
+    assert math.isnan(c.cpu_now())                          # reaped: no /proc entry
+    assert not procs.wait_for_text(c, 'never printed', 5.0) and c.returncode == 2
+
+
+def test_child_stop_interrupts_a_running_child(tmp_path: Path) -> None:
+    c = procs.start('compute', ['bench', '--role', 'compute', '--result',
+                                str(tmp_path / 'r.json'), '--', '100000000'],
+                    procs.ros_env(61), tmp_path / 'compute.log')
+    assert c.alive()
+    assert c.stop(signal.SIGINT, 60.0) == -signal.SIGINT and c.returncode == -signal.SIGINT
+    assert not (tmp_path / 'r.json').exists()
+
+
+def test_ros_env_is_loopback_with_the_given_domain(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv('ROS_STATIC_PEERS', '192.0.2.1')
+    monkeypatch.setenv('ROS_DOMAIN_ID', '3')
+    env = procs.ros_env(61)
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST' and env['ROS_DOMAIN_ID'] == '61'
+    assert 'ROS_STATIC_PEERS' not in env and env['PYTHONUNBUFFERED'] == '1'
+    assert procs.ros_env()['ROS_DOMAIN_ID'] == '3'          # the caller's when none is given
+    assert os.environ['ROS_STATIC_PEERS'] == '192.0.2.1'    # the caller's own is untouched
