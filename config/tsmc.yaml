@@ -12,7 +12,7 @@ tsmc_controller:
       p: [5, 7]                     # p = p1/p2, positive odd integers, 1/2 < p < 1
       r: [9, 11]                    # r = r1/r2
       es: [1.0e-4, 1.0e-4, 1.0e-4]  # rad
-    # Not given by the paper (see README "Choices"). Width, input ranges and tau are the design
+    # Not given by the paper (see docs/DESIGN.md). Width, input ranges and tau are the design
     # found by `tsmc tune config/campaigns/tune.yaml` (48 trials, 4 training plants, 8 pi s;
     # docs/TUNING.md), rounded to 3 significant digits. The hand-set design before tuning was
     # width 1.0, ranges +-[1.5, 1.5, 3.0, 30.0], tau 0.005 s (pinned in the tune/verdict specs).

@@ -112,3 +112,16 @@ def test_rclpy_is_imported_only_where_nodes_are_built() -> None:
     assert users, 'no module imports rclpy: the search is broken'
     assert [u for u in users if not any(u == a or u.startswith(a + '/') for a in allowed)] == []
     assert any(u.startswith('nodes/') for u in users)
+
+
+def test_architecture_tree_names_every_module() -> None:
+    """docs/ARCHITECTURE.md's package tree stays the map of the code: every module and folder of
+    tsmc_ros is named there (a new module without a line fails here)."""
+    text = (ROOT / 'docs' / 'ARCHITECTURE.md').read_text()
+    tree = text.split('## Package tree', 1)[1].split('```text\n', 1)[1].split('```', 1)[0]
+    words = set(re.findall(r'[\w]+', tree))
+    pkg = ROOT / 'tsmc_ros'
+    missing = sorted(str(p.relative_to(pkg)) for p in [*pkg.rglob('*.py'), *pkg.rglob('*/')]
+                     if p.name != '__init__.py' and '__pycache__' not in p.parts
+                     and p.stem not in words)
+    assert missing == []

@@ -60,7 +60,7 @@ def set_realtime_priority(priority: int) -> str:
     Returns what was done, for the log. Without the permission (root, CAP_SYS_NICE or an
     ``rtprio`` limit) it changes nothing and says so: the node still runs, without priority.
     A sample loop that shares its cores with a recorder and other processes misses fewer
-    deadlines in the FIFO class (measured in BENCHMARKS.md, item 4).
+    deadlines in the FIFO class (measured in docs/BENCHMARKS.md, item 4).
     """
     if priority == 0:
         return 'normal scheduling (sched_priority 0)'
