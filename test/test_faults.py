@@ -58,7 +58,9 @@ class Proc:
         return self.log.read_text(errors='replace')
 
     def stop(self, sig: int = signal.SIGINT, timeout: float = 20.0) -> int:
+        """Signal and reap the process (continued first: a test may have left it stopped)."""
         if self.p.poll() is None and not self._fh.closed:
+            self.p.send_signal(signal.SIGCONT)
             self.p.send_signal(sig)
             try:
                 self.p.wait(timeout)
@@ -155,8 +157,6 @@ def pd_loop(tmp_path: Path, env: dict[str, str], ctx: Any, duration: float, wd: 
                        f'commands up to {until_ms} ms', (ctrl, drv))
         yield ctrl, drv, lis
     finally:
-        if ctrl.p.poll() is None:
-            ctrl.p.send_signal(signal.SIGCONT)
         ctrl.stop()
         if drv is not None:
             drv.stop()
@@ -394,8 +394,6 @@ def test_recorder_signal_with_a_backlog_loses_nothing(tmp_path: Path, ros_env: d
             ex.spin_once(timeout_sec=0.02)
         rc = rec.stop()
     finally:
-        if rec.p.poll() is None:
-            rec.p.send_signal(signal.SIGCONT)
         rec.stop()
         ex.shutdown()
         node.destroy_node()
@@ -508,8 +506,6 @@ def test_controller_waits_for_a_paused_subscriber_on_exit(tmp_path: Path,
         ctrl_rc = ctrl.p.wait(15)
         rec_rc = rec.stop()
     finally:
-        if rec.p.poll() is None:
-            rec.p.send_signal(signal.SIGCONT)
         ctrl.stop()
         rec.stop()
         lis.close()

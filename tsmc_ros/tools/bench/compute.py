@@ -16,42 +16,49 @@ from tsmc_ros.tools.bench.stats import Rep, Row, column
 WARMUP = 100        # samples run before the timing starts
 
 
+def timed_steps(plant: Any, loop: Any, manager: Any, period_ns: int, samples: int) -> np.ndarray:
+    """Closed loop of ``samples + WARMUP`` samples; (samples, 3) int64 ns of the reference
+    sample, ``loop.step`` and ``plant.step`` of each sample after the warm-up (perf_counter_ns).
+    The row write is the statement :func:`fastrun.instrumentation_cpu_ns` repeats."""
+    clock = time.perf_counter_ns
+    ns = np.zeros((samples, 3), dtype=np.int64)
+    for k in range(samples + WARMUP):
+        s_ns = k * period_ns
+        y = plant.measure()
+        a = clock()
+        sp = manager.sample(s_ns, y)
+        b = clock()
+        u = loop.step(s_ns, y, sp).u
+        c = clock()
+        plant.step(u)
+        d = clock()
+        if k >= WARMUP:
+            ns[k - WARMUP] = (b - a, c - b, d - c)
+    return ns
+
+
 def role_compute(result: Path, argv: list[str]) -> int:
     """Per-sample cost of each ControlLoop.step and of ArmPlant.step in a closed loop."""
     from tsmc_ros.sim.plant import ArmPlant, PlantParams
-    from tsmc_ros.core.controllers import Reference, make_control_loop
+    from tsmc_ros.core.controllers import make_control_loop
     from tsmc_ros.core.trajectory import ReferenceManager
 
     samples = int(argv[0])
     out: dict[str, Any] = {}
-    clock = time.perf_counter_ns
     pp = PlantParams.default()
-    plant_ns: list[int] = []
+    plant_ns: list[np.ndarray] = []
     for ctype in CONTROLLERS:
         loop = make_control_loop(ctype, {}, joint_count=pp.n, period=pp.period)
         manager = ReferenceManager(pp.n, 'paper')
-        law = np.zeros(samples, dtype=np.int64)
-        ref_ns = np.zeros(samples, dtype=np.int64)
         with ArmPlant(pp, seed=0) as plant:
             plant.reset()
-            for k in range(samples + WARMUP):
-                s_ns = k * pp.period_ns
-                y = plant.measure()
-                a = clock()
-                sp = manager.sample(s_ns, y)
-                ref = Reference(sp.q_d, sp.q_d_dot, sp.q_d_ddot)
-                b = clock()
-                u = loop.step(s_ns, y, ref).u
-                c = clock()
-                plant.step(u)
-                d = clock()
-                if k >= WARMUP:
-                    law[k - WARMUP], ref_ns[k - WARMUP] = c - b, b - a
-                    plant_ns.append(d - c)
+            ns = timed_steps(plant, loop, manager, pp.period_ns, samples)
+        ref_ns, law = ns[:, 0], ns[:, 1]
+        plant_ns.append(ns[:, 2])
         out[ctype] = {'median_us': float(np.median(law)) * 1e-3,
                       'p99_us': float(np.percentile(law, 99)) * 1e-3,
                       'ref_median_us': float(np.median(ref_ns)) * 1e-3}
-    pl = np.asarray(plant_ns)
+    pl = np.concatenate(plant_ns)
     out['plant'] = {'median_us': float(np.median(pl)) * 1e-3,
                     'p99_us': float(np.percentile(pl, 99)) * 1e-3}
     result.write_text(json.dumps(out))

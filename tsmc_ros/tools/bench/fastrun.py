@@ -36,12 +36,12 @@ import numpy as np
 
 from tsmc_ros import __version__
 from tsmc_ros.tools.bench.common import CONTROLLERS
+from tsmc_ros.tools.bench.compute import WARMUP, timed_steps
 from tsmc_ros.tools.bench import report
 from tsmc_ros.tools.bench.report import DEFAULT_OUT, check_out
 from tsmc_ros.tools.bench.stats import Row, cpu_times, machine, steal_share
 
 SECTION = '## Index-only runs'
-WARMUP = 100            # samples run before the parts are timed
 TARGET_RATIO = 0.85     # index-only run / sum-of-parts limit
 # cProfile summary: (function, own %, with callees %) rows and (group, own %) rows
 Profile = tuple[list[tuple[str, float, float]], list[tuple[str, float]]]
@@ -74,37 +74,25 @@ def time_parts(controller: str, samples: int, overhead_ns: float) -> dict[str, f
     from tsmc_ros.core.controllers import make_control_loop
     from tsmc_ros.core.trajectory import ReferenceManager
 
-    clock = time.perf_counter_ns
     pp = PlantParams.default()
     loop = make_control_loop(controller, {}, joint_count=pp.n, period=pp.period)
     manager = ReferenceManager(pp.n, 'paper')
-    ns = np.zeros((samples, 3), dtype=np.int64)      # plant, law, reference
     with ArmPlant(pp, seed=0) as plant:
         plant.reset()
         cpu0 = time.process_time_ns()
-        for k in range(samples + WARMUP):
-            s_ns = k * pp.period_ns
-            y = plant.measure()
-            a = clock()
-            sp = manager.sample(s_ns, y)
-            b = clock()
-            u = loop.step(s_ns, y, sp).u
-            c = clock()
-            plant.step(u)
-            d = clock()
-            if k >= WARMUP:
-                ns[k - WARMUP] = (d - c, c - b, b - a)
+        ns = timed_steps(plant, loop, manager, pp.period_ns, samples)   # reference, law, plant
         loop_cpu_ns = (time.process_time_ns() - cpu0) / (samples + WARMUP)
         pybullet_us = time_pybullet(plant, 2000, overhead_ns)
     med = (np.median(ns, axis=0) - overhead_ns) * 1e-3
     # CPU time per sample of this loop less its timers: every call a run makes, tails included
     loop_us = (loop_cpu_ns - instrumentation_cpu_ns(samples + WARMUP)) * 1e-3
-    return {'plant_us': float(med[0]), 'law_us': float(med[1]), 'ref_us': float(med[2]),
+    return {'plant_us': float(med[2]), 'law_us': float(med[1]), 'ref_us': float(med[0]),
             'pybullet_us': pybullet_us, 'loop_cpu_us': loop_us}
 
 
 def instrumentation_cpu_ns(samples: int) -> float:
-    """CPU time (ns) per sample of the timers and the row write of :func:`time_parts` alone."""
+    """CPU time (ns) per sample of the timers and the row write of
+    :func:`compute.timed_steps` alone."""
     clock = time.perf_counter_ns
     ns = np.zeros((samples, 3), dtype=np.int64)
     cpu0 = time.process_time_ns()
@@ -114,7 +102,7 @@ def instrumentation_cpu_ns(samples: int) -> float:
         c = clock()
         d = clock()
         if k >= 0:
-            ns[k] = (d - c, c - b, b - a)
+            ns[k] = (b - a, c - b, d - c)
     return (time.process_time_ns() - cpu0) / samples
 
 
