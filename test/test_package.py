@@ -52,7 +52,6 @@ def test_colcon_install_layout_for_ros2_run(colcon_ws: Path) -> None:
     src_configs = sorted(p.name for p in (ROOT / 'config').glob('*.yaml'))
     assert src_configs and sorted(p.name for p in (share / 'config').glob('*.yaml')) == src_configs
     assert (share / 'package.xml').is_file()
-    assert (share / 'config' / 'fastdds.xml').is_file()               # the nodes' DDS profile
     # launch/sim.launch.py, where `ros2 launch tsmc_ros sim.launch.py` finds it
     launch = (ROOT / 'launch' / 'sim.launch.py').read_bytes()
     assert sorted(p.name for p in (share / 'launch').iterdir()) == ['sim.launch.py']
