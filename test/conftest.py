@@ -20,11 +20,6 @@ os.environ.pop('ROS_STATIC_PEERS', None)
 os.environ.setdefault('MPLBACKEND', 'Agg')
 
 ROOT = Path(__file__).resolve().parent.parent
-# The nodes' Fast DDS profile (see tsmc_ros.nodes.node_cli.dds_defaults) for the tests' own
-# participants too, so that both ends of a test run as the package's nodes do.
-if not {'FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE'} & set(os.environ):
-    os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(ROOT / 'config' / 'fastdds.xml')
-
 # Domain ids 1..100, different per test and per pytest process, so that concurrent runs on one
 # machine (CI and a developer) do not see each other.
 _domains = itertools.count((os.getpid() * 7) % 100)

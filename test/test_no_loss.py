@@ -138,34 +138,6 @@ def test_diagnostic_array_encoder_matches_rclpy() -> None:
         [(lv, n, list(kv)) for lv, n, _, _, kv in st]
 
 
-def test_nodes_use_the_package_dds_profile_unless_the_user_names_one(
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    """The exit flush waits for acknowledgements, which a reader sends on the writer's heartbeat:
-    the shipped profile sets it to 0.1 s (Fast DDS default 3 s) for every writer of the nodes."""
-    import xml.etree.ElementTree as ET
-    from tsmc_ros.nodes.node_cli import DDS_PROFILE_VARS, dds_defaults
-    for var in DDS_PROFILE_VARS:
-        monkeypatch.delenv(var, raising=False)
-    path = Path(dds_defaults())
-    assert os.environ[DDS_PROFILE_VARS[0]] == str(path) and path.name == 'fastdds.xml'
-    ns = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
-    writers = ET.parse(path).getroot().findall('p:data_writer', ns)
-    default = [w for w in writers if w.get('is_default_profile') == 'true']
-    assert len(default) == 1
-    hb = default[0].find('p:times/p:heartbeatPeriod', ns)
-    assert hb is not None
-    period = (int(hb.findtext('p:sec', namespaces=ns))
-              + int(hb.findtext('p:nanosec', namespaces=ns)) * 1e-9)
-    assert 0 < period <= 0.1
-    # a user's profiles file (either variable Fast DDS reads) is left alone
-    for var in DDS_PROFILE_VARS:
-        for v in DDS_PROFILE_VARS:
-            monkeypatch.delenv(v, raising=False)
-        monkeypatch.setenv(var, '/etc/my_profiles.xml')
-        assert dds_defaults() == '/etc/my_profiles.xml'
-        assert [v for v in DDS_PROFILE_VARS if v in os.environ] == [var]
-
-
 # ------------------------------------------------------------------ real processes
 
 class Proc:

@@ -25,7 +25,7 @@ from rclpy.signals import SignalHandlerOptions
 from tsmc_ros.nodes.sim_driver import SimDriver
 from tsmc_ros.nodes.controller import ControllerNode
 from tsmc_ros.errors import TsmcError
-from tsmc_ros.nodes.node_cli import dds_defaults, set_realtime_priority, teardown
+from tsmc_ros.nodes.node_cli import set_realtime_priority, teardown
 
 USAGE = ('usage: tsmc composed [--controller-args ARGS ...] [--driver-args ARGS ...]\n'
          '  ARGS are ROS arguments for that node (--ros-args -p name:=value --params-file F)')
@@ -49,7 +49,6 @@ def split_args(argv: list[str]) -> tuple[list[str], list[str]]:
 
 def main(argv: list[str] | None = None) -> int:
     ctrl_args, drv_args = split_args(sys.argv[1:] if argv is None else list(argv))
-    dds_defaults()
     rclpy.init(args=['tsmc composed'], signal_handler_options=SignalHandlerOptions.NO)
     ctrl: ControllerNode | None = None
     driver: SimDriver | None = None

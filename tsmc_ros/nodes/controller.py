@@ -49,9 +49,8 @@ from tsmc_ros.core.controllers import (CONTROLLER_TYPES, ControlLoop, default_pa
 from tsmc_ros.core.trajectory import (REFERENCE_MODES, ReferenceManager, TrajectoryPoint,
                                       validate_trajectory)
 from tsmc_ros.errors import MessageError, ParameterError, TrajectoryError
-from tsmc_ros.nodes.node_cli import (FLUSH_TIMEOUT_S, StopFlag, dds_defaults, flush_publishers,
-                                     parse_node_args, reliable_qos, set_realtime_priority,
-                                     teardown)
+from tsmc_ros.nodes.node_cli import (FLUSH_TIMEOUT_S, StopFlag, flush_publishers, parse_node_args,
+                                     reliable_qos, set_realtime_priority, teardown)
 
 VELOCITY_SOURCES: tuple[str, ...] = ('filter', 'message')
 # Keys that belong to the control law: an override under these prefixes that the law does not
@@ -526,7 +525,6 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     # Own SIGINT/SIGTERM handling (not rclpy's, which shuts the context down at once): the
     # publishers must outlive the signal long enough to deliver what is queued (flush_on_exit).
-    dds_defaults()
     rclpy.init(args=[prog, *argv], signal_handler_options=SignalHandlerOptions.NO)
     stop = StopFlag()
     node: ControllerNode | None = None

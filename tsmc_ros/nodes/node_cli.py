@@ -20,26 +20,6 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
 
-# Fast DDS reads one of these (2.x: the first, 3.x: the second) when its first participant starts.
-DDS_PROFILE_VARS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
-
-
-def dds_defaults() -> str:
-    """Call before ``rclpy.init``: use the package's Fast DDS profile (``config/fastdds.xml``: a
-    0.1 s writer heartbeat, so the exit flush is acknowledged in ~0.1 s instead of up to the
-    default 3 s) unless the user named a profiles file. Returns the file in effect ('' if the
-    user's variable is set to an empty value)."""
-    for var in DDS_PROFILE_VARS:
-        if var in os.environ:
-            return os.environ[var]
-    from tsmc_ros.io.config import config_dir
-    path = config_dir() / 'fastdds.xml'
-    if not path.is_file():          # an install without it: Fast DDS's own defaults
-        return ''
-    os.environ[DDS_PROFILE_VARS[0]] = str(path)
-    return str(path)
-
-
 def parse_node_args(parser: argparse.ArgumentParser, prog: str,
                     argv: list[str]) -> argparse.Namespace | None:
     """Parse the non-ROS arguments; None (after printing why) if ``--ros-args`` do not parse,

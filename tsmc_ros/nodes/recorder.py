@@ -56,7 +56,7 @@ from tsmc_ros.io.bag import BagWriter, QosProfile, WriterOptions, header_stamp_n
 from tsmc_ros.errors import TsmcError
 from tsmc_ros.io.loss import (CONTROLLER_STATE_TOPICS, SAMPLE_TOPICS, LossLedger, Stream,
                            summary_text)
-from tsmc_ros.nodes.node_cli import StopFlag, dds_defaults, parse_node_args
+from tsmc_ros.nodes.node_cli import StopFlag, parse_node_args
 from tsmc_ros.io.tf import ArmTf, JointStatesToTf
 
 READY_TEXT = 'tsmc_recorder: ready, recording {n} topics to {path}'
@@ -476,7 +476,6 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_node_args(ap, 'tsmc recorder', argv)
     if args is None:
         return 2
-    dds_defaults()
     rclpy.init(args=['tsmc recorder', *argv], signal_handler_options=SignalHandlerOptions.NO)
     stop = StopFlag()
     node = None

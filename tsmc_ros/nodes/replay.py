@@ -28,8 +28,7 @@ from tsmc_ros import topics
 from tsmc_ros.io.bag import RawMessage, header_stamp_ns, iter_raw, read_info
 from tsmc_ros.errors import TsmcError
 from tsmc_ros.nodes.recorder import msg_class
-from tsmc_ros.nodes.node_cli import (StopFlag, dds_defaults, flush_publishers, parse_node_args,
-                                     teardown)
+from tsmc_ros.nodes.node_cli import StopFlag, flush_publishers, parse_node_args, teardown
 
 # types whose CDR starts with a stamp (Header or builtin_interfaces/Time)
 _STAMPED = {'sensor_msgs/msg/JointState', 'trajectory_msgs/msg/JointTrajectory',
@@ -93,8 +92,6 @@ def main(argv: list[str] | None = None) -> int:
     if keys:
         k0 = keys[order[0]] + int(args.start_offset * 1e9)
         order = [i for i in order if keys[i] >= k0]
-
-    dds_defaults()
 
     rclpy.init(args=['tsmc replay', *argv], signal_handler_options=SignalHandlerOptions.NO)
     stop = StopFlag()

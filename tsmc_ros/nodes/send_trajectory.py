@@ -75,10 +75,9 @@ def main(argv: list[str] | None = None) -> int:
 
     from rclpy.signals import SignalHandlerOptions
 
-    from tsmc_ros.nodes.node_cli import StopFlag, dds_defaults, flush_publishers
+    from tsmc_ros.nodes.node_cli import StopFlag, flush_publishers
 
     # Own SIGINT/SIGTERM handling: the message, once published, must still be acknowledged.
-    dds_defaults()
     rclpy.init(args=['tsmc send-trajectory', *argv],
                signal_handler_options=SignalHandlerOptions.NO)
     stop = StopFlag()

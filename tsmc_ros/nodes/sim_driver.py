@@ -47,7 +47,7 @@ from tsmc_ros import topics
 from tsmc_ros.io.cdr import JointStateDecoder, JointStateEncoder, encode_clock
 from tsmc_ros.io.config import config_path, load_params
 from tsmc_ros.errors import MessageError, ParameterError, PlantDivergedError, TsmcError
-from tsmc_ros.nodes.node_cli import (dds_defaults, flush_publishers, parse_node_args, reliable_qos,
+from tsmc_ros.nodes.node_cli import (flush_publishers, parse_node_args, reliable_qos,
                                      set_realtime_priority, teardown, wait_matched_subscribers)
 
 MODES = ('lockstep', 'realtime')
@@ -599,7 +599,6 @@ def main(argv: list[str] | None = None) -> int:
         '(-p name:=value, --params-file config/sim_driver.yaml).')
     if parse_node_args(parser, prog, argv) is None:
         return 2
-    dds_defaults()
     rclpy.init(args=[prog, *argv], signal_handler_options=SignalHandlerOptions.NO)
     node: SimDriver | None = None
     ex = None

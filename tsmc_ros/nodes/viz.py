@@ -207,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import JointState
 
-    from tsmc_ros.nodes.node_cli import StopFlag, dds_defaults, parse_node_args, teardown
+    from tsmc_ros.nodes.node_cli import StopFlag, parse_node_args, teardown
 
     argv = sys.argv[1:] if argv is None else list(argv)
     prog = 'tsmc viz'
@@ -217,7 +217,6 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_node_args(ap, prog, argv)
     if args is None:
         return 2
-    dds_defaults()
     rclpy.init(args=[prog, *argv], signal_handler_options=SignalHandlerOptions.NO)
     stop = StopFlag()
     node = None

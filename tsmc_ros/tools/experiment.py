@@ -109,8 +109,6 @@ class DiagnosticsMonitor:
         # This process is a DDS participant too: same loopback-only discovery as its children.
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
         self.ctx = Context()
-        from tsmc_ros.nodes.node_cli import dds_defaults
-        dds_defaults()
         rclpy.init(context=self.ctx, domain_id=int(env['ROS_DOMAIN_ID']))
         self.node = rclpy.create_node('tsmc_experiment_monitor', context=self.ctx)
         self.values: dict[str, str] = {}

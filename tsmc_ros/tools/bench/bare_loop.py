@@ -22,11 +22,10 @@ def role_bare(result: Path, argv: list[str]) -> int:
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    from tsmc_ros.nodes.node_cli import dds_defaults, set_realtime_priority
+    from tsmc_ros.nodes.node_cli import set_realtime_priority
 
     duration = float(argv[0])
     priority = int(argv[1]) if len(argv) > 1 else 0
-    dds_defaults()
     rclpy.init(args=['tsmc bench bare'], signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('tsmc_bench_bare')
     ex = EventsExecutor(context=node.context)

@@ -56,9 +56,6 @@ def role_pong(result: Path, argv: list[str]) -> int:
 
     from tsmc_ros import topics
 
-    from tsmc_ros.nodes.node_cli import dds_defaults
-    dds_defaults()
-
     rclpy.init(args=['tsmc bench pong'], signal_handler_options=SignalHandlerOptions.NO)
     stop = [False]
     for s in (signal.SIGINT, signal.SIGTERM):
@@ -114,8 +111,6 @@ def role_ping(result: Path, argv: list[str]) -> int:
 
     count = int(argv[0])
     use_cdr = len(argv) > 1 and argv[1] == 'cdr'
-    from tsmc_ros.nodes.node_cli import dds_defaults
-    dds_defaults()
     rclpy.init(args=['tsmc bench ping'], signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('tsmc_bench_ping')
     qos = _ros_qos()
