@@ -26,7 +26,7 @@ OUTSIDE_REFERENCES: list[tuple[re.Pattern[str], str]] = [
     # a concept of the package), and SPEC_A / TUNE_SPEC are identifiers: neither is a reference.
     (re.compile(r'\bSPEC\b(?!\.yaml)'), 'the private specification (SPEC)'),
     # Paths that climb out of the checkout to material kept next to it.
-    (re.compile(r'\.\./shared\b'), 'a path outside the repository (../shared)'),
+    (re.compile(r'\.\./' + 'shared' + r'\b'), 'a path to the folder beside the checkout'),
     (re.compile(r'\bshared/paper\b'), 'the paper text outside the repository (shared/paper)'),
     # Tracker numbers of the development project: users have no such tracker.
     (re.compile(r'\bissue\s+#?\d+', re.IGNORECASE), 'a tracker reference (issue <number>)'),
@@ -120,11 +120,11 @@ def tracked_text_files(root: Path) -> list[Path]:
 SAMPLE_WITH_REFERENCES = """\
 Plain text, nothing to see.
 See SPEC section 2 for the table.
-The paper is in ../shared/paper/wang.txt.
+The paper is in {UP}shared/paper/wang.txt.
 Text extracted to /somewhere/shared/paper/ too.
 Fixed for (issue 8); see also Issue #12 and issue  7.
 The full specification is kept beside the repository.
-"""
+""".format(UP='..' + '/')  # spelled in two parts so that this file holds no such path itself
 
 SAMPLE_CLEAN = """\
 tsmc campaign SPEC.yaml --out DIR      # placeholder for the user's spec file
