@@ -202,7 +202,7 @@ def engine_kind(args: argparse.Namespace) -> str:
 
 @contextmanager
 def open_engine(kind: str = 'local', *, workers: int | None = None, scheduler: str | None = None,
-                dashboard: bool = False, quiet: bool = True) -> Iterator[Any]:
+                dashboard: bool = False, quiet: bool = True) -> Iterator[Engine]:
     """An engine for the duration of the ``with`` block (cluster and client closed after).
 
     ``kind``: 'serial' (this process), 'local' (an embedded LocalCluster of ``workers`` worker
