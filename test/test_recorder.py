@@ -201,3 +201,24 @@ def test_refuses_to_overwrite(tmp_path: Path, ros_env: dict[str, str]) -> None:
     assert p.returncode == 2
     assert 'exists' in p.stderr and 'overwrite' in p.stderr
     assert (out / 'keep_0.mcap').read_bytes() == b'precious'
+
+
+def test_a_matched_publisher_that_delivered_nothing_is_unverified_not_zero(
+        tmp_path: Path, ros_env: dict[str, str], ros_context: Any) -> None:
+    """Publishers matched on /joint_states and the command that send nothing and announce no
+    count: the recorder cannot prove that nothing was lost there, so its closing line and the
+    metadata say "unverified" for those two topics (and for no topic without a publisher)."""
+    out = tmp_path / 'idle'
+    with recording(out, ros_env, ros_context) as (rec, lines, pub):
+        pub.spin(0.3)
+        rec.send_signal(signal.SIGINT)
+    closed = lines.wait_for('tsmc_recorder: closed', 5)
+    assert f'unverified {topics.JOINT_STATES}, {topics.CURRENT_CMD} ' in closed, closed
+    drops = json.loads(yaml_meta(out)['drops'])
+    assert drops['unverified_topics'] == [topics.JOINT_STATES, topics.CURRENT_CMD]
+    assert drops['total'] == 0
+    loss = json.loads(yaml_meta(out)['loss'])
+    assert loss[topics.JOINT_STATES]['verified'] is False
+    assert loss[topics.CLOCK]['verified'] is True          # no publisher: nothing to prove
+    # the recorder said it waited for a repair that could have been on its way
+    assert 'closing: waiting up to' in lines.text()

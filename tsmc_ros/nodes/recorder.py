@@ -73,8 +73,16 @@ _ENUM = {HistoryPolicy: {HistoryPolicy.KEEP_LAST: 'keep_last', HistoryPolicy.KEE
                             LivelinessPolicy.MANUAL_BY_TOPIC: 'manual_by_topic',
                             LivelinessPolicy.SYSTEM_DEFAULT: 'system_default'}}
 _INF = (9223372036, 854775807)
-DRAIN_QUIET_S = 0.5      # after SIGINT/SIGTERM: the backlog is done once this passes quietly
-DRAIN_MAX_S = 3.0        # ... and the drain never takes longer than this
+DRAIN_QUIET_S = 0.5      # after SIGINT/SIGTERM: a settled backlog is done once this passes quietly
+# A topic whose matched publisher has not been heard from since the signal may still have a
+# repair coming: a reader that was paused or descheduled misses what overflowed its transport
+# buffers, and the writer resends it only after its next heartbeat (Fast DDS: every 3 s). Seen:
+# a recorder paused while 600 messages went out got all of them 2.95 s after it resumed, so it
+# waits this long after the signal for such a topic (a topic is settled sooner by a message
+# sent after the signal, by a count its publisher announced and the bag holds, or by its
+# publishers being gone).
+DRAIN_REPAIR_S = 3.6
+DRAIN_MAX_S = 10.0       # ... and the drain never takes longer than this
 ANNOUNCED = 'published '        # /diagnostics key prefix: ``published <topic>`` = messages sent
 _TWO = inspect.Signature([inspect.Parameter(n, inspect.Parameter.POSITIONAL_ONLY)
                           for n in ('msg', 'info')])
@@ -184,6 +192,9 @@ class Recorder(Node):
         self.gaps = 0
         self.last_js = -1
         self.received: dict[str, int] = {t: 0 for t in self.types}
+        self.last_source_ns: dict[str, int] = {t: -1 for t in self.types}  # sender's clock
+        self.announced_topics: set[str] = set()   # some node announced its count (even 0)
+        self.max_matched: dict[str, int] = {t: 0 for t in self.types}
         self.ledger = LossLedger(self.period_ns)
         self.subs = []
         for t, ty in self.types.items():
@@ -215,6 +226,7 @@ class Recorder(Node):
             n = sub.get_publisher_count()
             if n != self.matched[t]:
                 self.matched[t] = n
+                self.max_matched[t] = max(self.max_matched[t], n)
                 print(MATCHED_TEXT.format(topic=t, n=n), flush=True)
                 if n > 1 and t != topics.DIAGNOSTICS:
                     self.ledger.ambiguous(t)
@@ -247,6 +259,7 @@ class Recorder(Node):
         types = self.types
         to_tf = self.tf.on_joint_states if is_js and self.tf is not None else None
         ledger = self.ledger
+        last_source = self.last_source_ns
 
         def cb(*args: Any) -> None:
             # (msg, info): rclpy's EventsExecutor (7.1.x) hands a message-info callback one
@@ -257,6 +270,7 @@ class Recorder(Node):
                 w.add_topic(topic, types[topic], self._offered(topic))
             w.write(topic, data, now)
             received[topic] += 1
+            last_source[topic] = info['source_timestamp']
             seq = info['publication_sequence_number']
             if is_diag:
                 self._on_diagnostics(data, seq)
@@ -314,6 +328,7 @@ class Recorder(Node):
                     except ValueError:
                         pass
         if counts:
+            self.announced_topics.update(counts)
             self.ledger.announce(node, counts)
 
     def _lost_cb(self, topic: str) -> Any:
@@ -404,6 +419,52 @@ class Recorder(Node):
                 del self._pending[full]
 
     # -- close ------------------------------------------------------------------------------
+    def unsettled(self, t_signal_ns: int) -> list[str]:
+        """Topics that may still receive messages sent before the signal (``t_signal_ns``,
+        wall clock): a publisher is matched, nothing it sent after the signal has arrived, and
+        no count it announced proves the bag already complete."""
+        out = []
+        for t, sub in zip(self.types, self.subs):
+            if sub is None or sub.get_publisher_count() == 0:
+                continue                     # no writer left: nothing more can come
+            if self.last_source_ns[t] >= t_signal_ns:
+                continue                     # in-order delivery: everything earlier is in
+            streams = [st for (tt, _), lst in self.ledger.streams.items() if tt == t
+                       for st in lst[-1:]]
+            if streams and all(0 < st.announced <= st.last for st in streams) and not any(
+                    tt == t for tt, _ in self.ledger.unseen_announced):
+                continue                     # all its publishers announced, all received
+            out.append(t)
+        return out
+
+    def unverified(self) -> list[str]:
+        """Topics whose completeness the recorder cannot prove: a publisher was matched but
+        delivered nothing and no node announced a count for it (the sequence and stamp checks
+        need at least one message; a 0 there would be a guess)."""
+        return [t for t in self.types if self.max_matched[t] > 0 and self.received[t] == 0
+                and t not in self.announced_topics]
+
+    def drain(self, executor: Any, t_signal_ns: int) -> None:
+        """After the signal: spin until the backlog is in (see :data:`DRAIN_REPAIR_S`)."""
+        t0 = time.monotonic()
+        before, t_quiet = -1, t0 + DRAIN_QUIET_S
+        said = False
+        while (now := time.monotonic()) < t0 + DRAIN_MAX_S:
+            if self.writer.message_count != before:
+                before, t_quiet = self.writer.message_count, now + DRAIN_QUIET_S
+            if now >= t_quiet:
+                if now >= t0 + DRAIN_REPAIR_S:
+                    break
+                waiting = self.unsettled(t_signal_ns)
+                if not waiting:
+                    break
+                if not said:
+                    print(f'tsmc_recorder: closing: waiting up to {DRAIN_REPAIR_S:g} s for a '
+                          f'possible repair on {", ".join(waiting)} (a publisher is matched and '
+                          'nothing it sent after the signal has arrived)', flush=True)
+                    said = True
+            executor.spin_once(timeout_sec=0.02)
+
     def stop_subscriptions(self, executor: Any = None, timeout: float = 1.0) -> None:
         """Stop recording in causal order: first the controller's answers, then /joint_states
         once it has caught up with the last answered sample, then the rest once /clock and the
@@ -443,10 +504,15 @@ class Recorder(Node):
                 self.writer.add_topic(t, ty, self._offered(t))
         self.report = self.loss_report()
         self.total_lost = sum(r['lost'] for r in self.report.values())
+        self.unverified_topics = self.unverified()
+        for t, r in self.report.items():
+            r['verified'] = t not in self.unverified_topics
         self.meta.update({
             'parameters': self.params,
             'drops': {'total': self.total_lost, 'message_lost_events': self.lost,
                       'joint_states_gaps': self.gaps,
+                      # matched publisher, nothing delivered, no count announced: not a proven 0
+                      'unverified_topics': self.unverified_topics,
                       'lost_topics': {t: r['lost'] for t, r in self.report.items() if r['lost']}},
             'loss': self.report,
             'received': self.received,
@@ -494,16 +560,15 @@ def main(argv: list[str] | None = None) -> int:
         while not stop and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
         # Drain what the middleware holds or is still delivering, then stop taking new
-        # messages: until DRAIN_QUIET_S pass without a message (at most DRAIN_MAX_S). One
-        # empty 20 ms spin is not the end of a backlog: a process that was descheduled when
-        # the signal came wakes with its readers not yet filled (seen: 0 of 600 written).
-        t_end = time.monotonic() + DRAIN_MAX_S
-        before, t_quiet = -1, time.monotonic() + DRAIN_QUIET_S
-        while (now := time.monotonic()) < min(t_end, t_quiet):
-            if node.writer.message_count != before:
-                before, t_quiet = node.writer.message_count, now + DRAIN_QUIET_S
-            executor.spin_once(timeout_sec=0.02)
+        # messages. One empty 20 ms spin is not the end of a backlog: a process that was
+        # descheduled or paused when the signal came wakes with its readers not yet filled,
+        # and what overflowed them comes back only with a writer's repair (Recorder.drain).
+        # Each stage is announced on stdout: a runner waiting for the close sees progress.
+        print('tsmc_recorder: closing: draining the backlog', flush=True)
+        node.drain(executor, time.time_ns())
+        print('tsmc_recorder: closing: stopping subscriptions', flush=True)
         node.stop_subscriptions(executor)
+        print('tsmc_recorder: closing: reading node parameters', flush=True)
         node.collect_parameters(executor)
     except TsmcError as exc:
         print(f'tsmc recorder: error: {exc}', file=sys.stderr)
@@ -511,11 +576,16 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if node is not None:
             try:
+                print(f'tsmc_recorder: closing: loss accounting and the bag index of '
+                      f'{node.writer.message_count} messages', flush=True)
                 node.close()
                 lost = summary_text(node.report)
+                unv = node.unverified_topics
                 print(f'tsmc_recorder: closed {node.writer.path}: {node.writer.message_count} '
                       f'messages, {node.total_lost} drops, {node.gaps} stamp gaps'
-                      + (f'; LOST {lost}' if lost else ''), flush=True)
+                      + (f'; LOST {lost}' if lost else '')
+                      + (f'; unverified {", ".join(unv)} (a matched publisher delivered '
+                         'nothing and announced no count)' if unv else ''), flush=True)
             except TsmcError as exc:
                 print(f'tsmc recorder: error closing the bag: {exc}', file=sys.stderr)
                 rc = 1
