@@ -21,12 +21,19 @@ os.environ.setdefault('MPLBACKEND', 'Agg')
 
 ROOT = Path(__file__).resolve().parent.parent
 # Domain ids 1..100, different per test and per pytest process, so that concurrent runs on one
-# machine (CI and a developer) do not see each other.
-_domains = itertools.count((os.getpid() * 7) % 100)
+# machine (CI and a developer) do not see each other. The workers of one run (pytest-xdist, `-n`)
+# take disjoint residues modulo their count, so two of them never share a domain.
+_WORKERS = max(1, int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1')))
+_WORKER = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:] or 0) % _WORKERS
+_domains = itertools.count((os.getpid() * 7) % 100 // _WORKERS)
 
 
 def _next_domain() -> int:
-    return 1 + next(_domains) % 100
+    return 1 + (next(_domains) * _WORKERS + _WORKER) % (100 - 100 % _WORKERS)
+
+
+# A process a test starts without a domain of its own (e.g. from os.environ) gets this worker's.
+os.environ['ROS_DOMAIN_ID'] = str(_next_domain())
 
 
 @pytest.fixture

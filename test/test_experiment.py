@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import start, tsmc_cmd
+from conftest import _next_domain, start, tsmc_cmd
 from tsmc_ros.tools import inprocess
 from tsmc_ros import topics
 from tsmc_ros.io.bag import read_info, read_joint_states
@@ -24,7 +24,7 @@ def experiment(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
     import os
     out = tmp_path_factory.mktemp('experiment')
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               ROS_DOMAIN_ID=str(1 + (os.getpid() * 13 + 5) % 100), PYTHONUNBUFFERED='1')
+               ROS_DOMAIN_ID=str(_next_domain()), PYTHONUNBUFFERED='1')
     res = subprocess.run(tsmc_cmd('experiment', '--out', str(out), '--duration', str(DURATION),
                                   '--controllers', ','.join(CONTROLLERS)),
                          env=env, capture_output=True, text=True, timeout=600)
