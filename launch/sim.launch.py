@@ -42,6 +42,11 @@ ARGUMENTS = [
     DeclareLaunchArgument('bag', default_value='',
                           description="bag directory; '' = tsmc_<date>-<time> in the working "
                                       'directory'),
+    DeclareLaunchArgument('recorder_close_timeout', default_value='600.0',
+                          description='s the recorder may take to close its bag at shutdown '
+                                      'before launch kills it (its close is linear in the run: '
+                                      'seconds for an hour of data; a killed recorder loses '
+                                      'the bag index, see `tsmc recover`)'),
 ]
 
 
@@ -98,8 +103,13 @@ def nodes(context: LaunchContext) -> list[Action]:
     start_driver = [driver, shutdown_on_exit(driver)]
     if not record:
         return [controller, shutdown_on_exit(controller), *start_driver]
+    # launch sends SIGINT at shutdown, SIGTERM after sigterm_timeout, SIGKILL after
+    # sigkill_timeout more (5 s + 5 s by default): far too short to finish a long bag, and the
+    # recorder closes on the first signal anyway (a second one changes nothing)
+    close_timeout = LaunchConfiguration('recorder_close_timeout')
     recorder = Node(
         package=PACKAGE, executable='recorder', name='tsmc_recorder', output='screen',
+        sigterm_timeout=close_timeout, sigkill_timeout=close_timeout,
         parameters=[config_file('recorder'),
                     {'output': LaunchConfiguration('bag').perform(context),
                      'controller_type': ctype, 'run_name': ctype}])

@@ -28,6 +28,7 @@ from typing import Any, IO
 import pytest
 
 from conftest import tsmc_cmd
+from tsmc_ros.tools.procs import wait_progressing
 from tsmc_ros import topics
 
 # The driver's discovery grace (for a recorder started before it) is tested in test_no_loss.py;
@@ -62,9 +63,9 @@ class Proc:
         if self.p.poll() is None and not self._fh.closed:
             self.p.send_signal(signal.SIGCONT)
             self.p.send_signal(sig)
-            try:
-                self.p.wait(timeout)
-            except subprocess.TimeoutExpired:
+            # killed only after ``timeout`` s without progress, never while it closes a bag
+            if wait_progressing(self.p.poll, self.p.pid, timeout,
+                                lambda: self.log.stat().st_size) is None:
                 self.p.kill()
                 self.p.wait(5)
         self._fh.close()

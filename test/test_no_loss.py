@@ -24,6 +24,7 @@ import yaml
 from mcap.reader import make_reader
 
 from conftest import Lines, _next_domain, tsmc_cmd
+from tsmc_ros.tools.procs import wait_progressing
 from tsmc_ros import topics
 from tsmc_ros.io.loss import LossLedger, summary_text
 
@@ -150,15 +151,18 @@ class Proc:
         self.wait_for = self.out.wait_for
         self.text = self.out.text
 
-    def stop(self, sig: int = signal.SIGINT, timeout: float = 60.0) -> int:
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 20.0) -> int:
+        """Signal and reap it; killed (and the test failed) only after ``timeout`` s without
+        progress (output or CPU work), never while it is still closing a bag."""
         if self.p.poll() is None:
             self.p.send_signal(sig)
-        try:
-            return self.p.wait(timeout)
-        except subprocess.TimeoutExpired:
+        rc = wait_progressing(self.p.poll, self.p.pid, timeout, lambda: len(self.out.all))
+        if rc is None:
             self.p.kill()
             self.p.wait(5)
-            raise
+            raise AssertionError(f'no progress for {timeout} s after signal {sig}:\n'
+                                 f'{self.text()}')
+        return rc
 
     def finish(self) -> None:
         """Make sure it is gone (test teardown)."""

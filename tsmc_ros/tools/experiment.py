@@ -162,6 +162,10 @@ def _wait_for_matched(rec: Child, names: tuple[str, ...], timeout: float,
                          f'({rec.log_path}):\n{rec.tail(15)}')
 
 
+# How long a stopping child may show no progress before it is killed (procs.Child.stop).
+CLOSE_IDLE_S = 15.0
+
+
 def run_ros(controller: str, args: argparse.Namespace, bag: Path, plant_overrides: dict[str, Any],
             env: dict[str, str]) -> RunResult:
     """One controller over real ROS processes; returns when the driver has finished."""
@@ -229,8 +233,15 @@ def run_ros(controller: str, args: argparse.Namespace, bag: Path, plant_override
         time.sleep(0.3)          # let the recorder take the last messages off the wire
     finally:
         for p in reversed(children):
-            rc = p.stop(signal.SIGINT, 15.0)
-            if rc not in (0, -signal.SIGINT) and p.name == 'recorder':
+            # 15 s without progress (output or CPU work), not 15 s in all: a recorder
+            # finishing a long bag is never killed while it works
+            rc = p.stop(signal.SIGINT, CLOSE_IDLE_S)
+            if p.killed:
+                print(f'warning: {p.name} made no progress for {CLOSE_IDLE_S:g} s after SIGINT '
+                      f'and was killed; log {p.log_path}'
+                      + (f'; `tsmc recover {bag}` salvages the bag' if p.name == 'recorder'
+                         else ''), file=sys.stderr)
+            elif rc not in (0, -signal.SIGINT) and p.name == 'recorder':
                 print(f'warning: recorder exited with {rc}; log {p.log_path}', file=sys.stderr)
     return RunResult(controller, bag, wall, float(args.duration))
 

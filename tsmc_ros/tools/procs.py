@@ -4,6 +4,11 @@ log file, and their resource usage.
 Every child runs ``python -m tsmc_ros.cli <args>`` with this interpreter, its stdout and stderr
 in one log file, and DDS on loopback (:func:`ros_env`). A child is reaped with ``wait4`` so that
 its peak resident memory and CPU time are known once it has exited.
+
+Stopping a child never kills one that is still working: after the signal the grace lasts as long
+as it makes progress (:func:`wait_progressing`: new output, or CPU at work), and only a child
+silent and idle for the whole grace is killed. A recorder closing a long run's bag is working;
+killing it for taking longer than a fixed time would destroy everything it recorded.
 """
 from __future__ import annotations
 
@@ -14,7 +19,10 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, Callable, TextIO
+
+# A child is working while it writes output or uses at least this share of a core.
+PROGRESS_CPU_SHARE = 0.05
 
 
 def ros_env(domain_id: int | None = None) -> dict[str, str]:
@@ -45,6 +53,7 @@ class Child:
     maxrss_mb: float = float('nan')
     cpu_s: float = float('nan')
     wall_s: float = float('nan')
+    killed: bool = False
 
     def poll(self) -> int | None:
         if self.returncode is None:
@@ -74,24 +83,27 @@ class Child:
         return self.returncode
 
     def stop(self, sig: int = signal.SIGINT, timeout: float = 20.0) -> int:
-        """Send ``sig``, wait up to ``timeout`` s, then kill; the exit code."""
+        """Send ``sig`` and wait while the child makes progress; kill it only after
+        ``timeout`` s without any (no output, no CPU work); the exit code. ``killed`` says
+        whether it had to be killed."""
         if self.poll() is None:
             self.popen.send_signal(sig)
-            try:
-                self.wait(timeout)
-            except TimeoutError:
+            if wait_progressing(self.poll, self.popen.pid, timeout, self._log_size) is None:
+                self.killed = True
                 self.popen.kill()
                 self.wait(10.0)
         assert self.returncode is not None
         return self.returncode
 
+    def _log_size(self) -> int:
+        try:
+            return self.log_path.stat().st_size
+        except OSError:
+            return -1
+
     def cpu_now(self) -> float:
         """CPU seconds (user + system) used so far, from /proc (NaN once reaped)."""
-        try:
-            fields = Path(f'/proc/{self.popen.pid}/stat').read_text().rsplit(')', 1)[1].split()
-        except OSError:
-            return float('nan')
-        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+        return cpu_seconds(self.popen.pid)
 
     def text(self) -> str:
         """Everything the child has written to its log so far."""
@@ -104,6 +116,36 @@ class Child:
 
     def tail(self, n: int = 20) -> str:
         return '\n'.join(self.text().splitlines()[-n:])
+
+
+def cpu_seconds(pid: int) -> float:
+    """CPU seconds (user + system) a live process has used, from /proc (NaN if gone)."""
+    try:
+        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    except OSError:
+        return float('nan')
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def wait_progressing(poll: Callable[[], int | None], pid: int, idle: float,
+                     output_size: Callable[[], int], check_s: float = 0.5) -> int | None:
+    """Wait for a process to exit while it makes progress; its exit code, or None once it made
+    none for ``idle`` s. Progress, per ``check_s`` window: ``output_size()`` changed (its log or
+    its stdout grew), or it used at least :data:`PROGRESS_CPU_SHARE` of a core (a close that
+    computes without printing). An idle process blocked on the network uses far less."""
+    t_progress = t_check = time.monotonic()
+    out, cpu = output_size(), cpu_seconds(pid)
+    while (rc := poll()) is None:
+        now = time.monotonic()
+        if now - t_check >= check_s:
+            out2, cpu2 = output_size(), cpu_seconds(pid)
+            if out2 != out or cpu2 - cpu >= PROGRESS_CPU_SHARE * (now - t_check):
+                t_progress = now
+            out, cpu, t_check = out2, cpu2, now
+        if now - t_progress > idle:
+            return None
+        time.sleep(0.02)
+    return rc
 
 
 def start(name: str, args: list[str], env: dict[str, str], log_path: Path) -> Child:
