@@ -9,6 +9,9 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= 42
 export MPLBACKEND := Agg
 OUT ?= results
+# The suite waits on DDS discovery and exit flushes far more than it computes: two workers
+# (pytest-xdist, each on its own DDS domains) halve its wall time on two cores.
+TEST_WORKERS ?= 2
 
 .PHONY: demo test venv clean
 
@@ -24,7 +27,7 @@ demo: $(STAMP)
 	$(VENV)/bin/tsmc experiment --out $(OUT)
 
 test: $(STAMP)
-	$(PY) -m pytest -q --durations=30 test
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --durations=30 test
 
 clean:
 	rm -rf $(VENV) build install log results

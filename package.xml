@@ -50,6 +50,7 @@
 
   <!-- tests (setup.py `test` extra) -->
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-xdist</test_depend>
   <test_depend>python3-rosbags-pip</test_depend>
   <test_depend>mcap-ros2-support</test_depend>
   <test_depend>python3-websockets</test_depend>

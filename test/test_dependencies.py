@@ -83,6 +83,7 @@ SETUPTOOLS = ('setuptools', 'python3-setuptools')
 # setup.py `test` extra name -> package.xml test_depend key (all have one).
 TEST: dict[str, str] = {
     'pytest': 'python3-pytest',
+    'pytest-xdist': 'python3-pytest-xdist',
     'rosbags': 'python3-rosbags-pip',
     'mcap-ros2-support': 'mcap-ros2-support',
     'websockets': 'python3-websockets',

@@ -162,6 +162,7 @@ def _wait_for_matched(rec: Child, names: tuple[str, ...], timeout: float,
                          f'({rec.log_path}):\n{rec.tail(15)}')
 
 
+TABLE_FILES = ('table.md', 'table.csv', 'table.json')
 # How long a stopping child may show no progress before it is killed (procs.Child.stop).
 CLOSE_IDLE_S = 15.0
 
@@ -323,6 +324,10 @@ def _main(args: argparse.Namespace) -> int:
 
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
+    # The tables and the summary describe a finished experiment: an earlier one's must not sit
+    # beside this one's bags if this one is interrupted (they are written again at the end).
+    for name in (*TABLE_FILES, 'summary.md'):
+        (out / name).unlink(missing_ok=True)
     env = ros_env(args.domain_id)
     plant_overrides = {**SCENARIOS[args.scenario], **plant_set(args.overrides)}
     results: list[RunResult] = []
