@@ -19,6 +19,7 @@ EXECUTABLES = {
     'recorder': 'tsmc_ros.nodes.recorder:main',
     'replay': 'tsmc_ros.nodes.replay:main',
     'metrics': 'tsmc_ros.tools.metrics_cli:main',
+    'recover': 'tsmc_ros.tools.recover:main',
     'experiment': 'tsmc_ros.tools.experiment:main',
     'composed': 'tsmc_ros.nodes.composed:main',
     'bench': 'tsmc_ros.tools.bench.cli:main',
@@ -68,6 +69,7 @@ setup(
         'ros': ['ros-jazzy-rclpy[fastrtps]==7.1.6', 'ros-jazzy-common-interfaces==5.3.6'],
         'test': [
             'pytest>=7',
+            'pytest-xdist>=3',          # make test: two workers (test/conftest.py splits domains)
             'rosbags>=0.10',
             'mcap-ros2-support>=0.5',
             'colcon-core',

@@ -412,12 +412,23 @@ def _good_bag(path: Path, n: int = 50) -> Path:
     return path
 
 
+def _only_chunk(f: Path) -> Any:
+    """The chunk index of a small bag's only chunk."""
+    from mcap.reader import make_reader
+    with open(f, 'rb') as fh:
+        (ci,) = make_reader(fh).get_summary().chunk_indexes
+    return ci
+
+
 def _bad_files(tmp: Path) -> dict[str, tuple[Path, str]]:
     """name -> (path, text the error must contain)."""
     good = _good_bag(tmp / 'good')
+    # a killed recorder's bag cut inside its first chunk: not one message to recover
     trunc = _good_bag(tmp / 'trunc')
     f = trunc / 'trunc_0.mcap'
-    f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+    ci = _only_chunk(f)
+    f.write_bytes(f.read_bytes()[:ci.chunk_start_offset + ci.chunk_length // 2])
+    (trunc / 'metadata.yaml').unlink()
     foreign = tmp / 'foreign'
     w = bag.BagWriter(foreign)
     w.add_topic('/chatter', 'std_msgs/msg/String', [bag.QosProfile()])
@@ -430,6 +441,20 @@ def _bad_files(tmp: Path) -> dict[str, tuple[Path, str]]:
     badmeta = tmp / 'badmeta'
     badmeta.mkdir()
     (badmeta / 'metadata.yaml').write_text('rosbag2_bagfile_information: [1, 2\n')
+    # a killed recorder whose first bytes never left its write buffer: one 0-byte file
+    empty = tmp / 'empty'
+    empty.mkdir()
+    (empty / 'empty_0.mcap').write_bytes(b'')
+    notmcap = tmp / 'notmcap.mcap'
+    notmcap.write_bytes(b'PK\x03\x04 a zip file, not an MCAP file at all' * 4)
+    # a closed bag whose only chunk was damaged after it was written
+    corrupt = _good_bag(tmp / 'corrupt')
+    f = corrupt / 'corrupt_0.mcap'
+    ci = _only_chunk(f)
+    data = bytearray(f.read_bytes())
+    mid = ci.chunk_start_offset + ci.chunk_length // 2
+    data[mid:mid + 64] = bytes(64)
+    f.write_bytes(bytes(data))
     assert good.exists()
     return {
         'truncated bag': (trunc, 'truncated'),
@@ -437,7 +462,16 @@ def _bad_files(tmp: Path) -> dict[str, tuple[Path, str]]:
         'directory without metadata.yaml': (nometa, 'not a bag'),
         'broken metadata.yaml': (badmeta, 'metadata'),
         'missing path': (tmp / 'nowhere', 'no bag at'),
+        'empty (0-byte) bag file': (empty, 'empty (0 bytes)'),
+        'not an MCAP file (bad magic)': (notmcap, 'not an MCAP file'),
+        'corrupt chunk': (corrupt, 'is corrupt'),
     }
+
+
+def _names_file(name: str, err: str, path: Path) -> None:
+    """The one error line names the file at fault (the .mcap file, or the path given)."""
+    files = [str(path), *(str(p) for p in (path.glob('*') if path.is_dir() else []))]
+    assert any(f in err for f in files), (name, err)
 
 
 def test_broken_files_give_clear_errors_in_metrics(tmp_path: Path,
@@ -449,6 +483,7 @@ def test_broken_files_give_clear_errors_in_metrics(tmp_path: Path,
         err = capsys.readouterr().err
         assert check_bad_input_exit(name, rc, err, text) is None
         assert err.startswith('tsmc metrics: error:'), (name, err)
+        _names_file(name, err, path)
         out = tmp_path / 'out'
         assert not (out.exists() and any(out.iterdir())), name    # nothing half-written
     # the tool still works on a good bag after all that
@@ -467,4 +502,35 @@ def test_broken_files_give_clear_errors_in_replay(tmp_path: Path,
         out, err = p.communicate(timeout=60)
         assert check_bad_input_exit(name, p.returncode, err, files[name][1]) is None
         assert err.startswith('tsmc replay: error:'), (name, err)
+        _names_file(name, err, files[name][0])
         assert 'ready' not in out, (name, out)          # refused before publishing anything
+
+
+def test_broken_files_give_clear_errors_in_recover(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """``tsmc recover`` refuses what it cannot read in one line and writes nothing; it also
+    refuses to overwrite, and leaves a complete bag alone."""
+    from tsmc_ros.tools.recover import main
+    files = _bad_files(tmp_path)
+    del files['bag of another package']      # any ROS 2 bag can be recovered: it is complete
+    before = sorted(p.name for p in tmp_path.iterdir())
+    for name, (path, text) in files.items():
+        rc = main([str(path)])
+        err = capsys.readouterr().err
+        assert check_bad_input_exit(name, rc, err, text) is None
+        assert err.startswith('tsmc recover: error:'), (name, err)
+        _names_file(name, err, path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == before      # nothing written
+    # a killed recorder's bag, recovered once; a second time it refuses to overwrite
+    killed = _good_bag(tmp_path / 'killed', n=3000)
+    (killed / 'metadata.yaml').unlink()
+    f = killed / 'killed_0.mcap'
+    f.write_bytes(f.read_bytes()[:f.stat().st_size * 2 // 3])
+    assert main([str(killed)]) == 0
+    assert 'was not closed' in capsys.readouterr().out
+    rc = main([str(killed)])
+    err = capsys.readouterr().err
+    assert check_bad_input_exit('existing output', rc, err, 'exists') is None
+    assert main([str(tmp_path / 'good')]) == 0
+    assert 'is complete' in capsys.readouterr().out
+    assert not (tmp_path / 'good_recovered').exists()

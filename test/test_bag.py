@@ -158,7 +158,13 @@ def test_truncated_empty_and_foreign_files(tmp_path: Path) -> None:
     b = _write(tmp_path / 'run')
     data = (b / 'run_0.mcap').read_bytes()
     t = tmp_path / 't.mcap'
-    t.write_bytes(data[:-100])
+    t.write_bytes(data[:-100])                   # cut in the summary: the data is all there
+    info = bag.read_info(t)
+    assert info.recovered and info.recovery[0].data_complete
+    assert info.counts[topics.JOINT_STATES] == 50
+    with open(b / 'run_0.mcap', 'rb') as f:
+        (ci,) = make_reader(f).get_summary().chunk_indexes
+    t.write_bytes(data[:ci.chunk_start_offset + ci.chunk_length // 2])   # in the only chunk
     with pytest.raises(BagError, match='truncated'):
         bag.read_info(t)
     e = tmp_path / 'e.mcap'

@@ -20,6 +20,7 @@ SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     'recorder': ('tsmc_ros.nodes.recorder', 'main', 'record topics to a rosbag2 MCAP bag (ROS node)'),
     'replay': ('tsmc_ros.nodes.replay', 'main', 'republish a bag with its original timing'),
     'metrics': ('tsmc_ros.tools.metrics_cli', 'main', "the paper's indices and figures from bags"),
+    'recover': ('tsmc_ros.tools.recover', 'main', "rewrite a killed recorder's bag as a closed one"),
     'experiment': ('tsmc_ros.tools.experiment', 'main', "run the paper's Section IV experiment"),
     'bench': ('tsmc_ros.tools.bench.cli', 'main', 'benchmarks of the loop against machine limits'),
     'viz': ('tsmc_ros.nodes.viz', 'main', 'the arm live in Foxglove (WebSocket server on 127.0.0.1)'),

@@ -19,14 +19,21 @@ metadata version 9):
 Reading decodes ``sensor_msgs/msg/JointState`` CDR directly with numpy (little- and big-endian
 plain CDR), which is about 20x faster than a generic dynamic decoder; the tests cross-check it
 against ``rosbags`` and ``mcap_ros2``.
+
+A file that was not closed (no summary and footer: its recorder was killed) is read as
+``mcap recover`` reads it, every complete record up to the first one that cannot be read whole;
+:class:`BagInfo` ``recovery`` says how much was recovered (``tsmc recover`` rewrites it closed).
 """
 from __future__ import annotations
 
+import io
 import json
 import os
 import re
 import struct
 import sys
+import threading
+import zlib
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -225,6 +232,11 @@ class _Topic:
     qos: list[QosProfile]
     count: int = 0
     channel_id: int = -1        # in the current file
+    definition: str | None = None   # schema text as given (a recovered bag's own); else built
+    hash: str | None = None         # RIHS01 hash as given; else from the interface package
+
+    def type_hash(self) -> str:
+        return type_hash(self.msgtype) if self.hash is None else self.hash
 
 
 @dataclass
@@ -297,14 +309,15 @@ class BagWriter:
 
     def _register(self, t: _Topic) -> None:
         if t.msgtype not in self._defs:
-            self._defs[t.msgtype] = message_definition(t.msgtype)
+            self._defs[t.msgtype] = t.definition if t.definition is not None else \
+                message_definition(t.msgtype)
         if t.msgtype not in self._schemas:
             sid = self._writer.register_schema(t.msgtype, SCHEMA_ENCODING,
                                                self._defs[t.msgtype].encode())
             self._schemas[t.msgtype] = (self._defs[t.msgtype], sid)
         t.channel_id = self._writer.register_channel(
             t.name, MESSAGE_ENCODING, self._schemas[t.msgtype][1],
-            {'offered_qos_profiles': qos_yaml(t.qos), 'topic_type_hash': type_hash(t.msgtype)})
+            {'offered_qos_profiles': qos_yaml(t.qos), 'topic_type_hash': t.type_hash()})
 
     def _finish_file(self) -> None:
         self._writer.add_metadata(ROSBAG2_RECORD, {'serialized_metadata': self._info_yaml()})
@@ -315,15 +328,18 @@ class BagWriter:
         self._stream.close()
 
     # -- public ------------------------------------------------------------------------------
-    def add_topic(self, name: str, msgtype: str, qos: Sequence[QosProfile] = ()) -> None:
+    def add_topic(self, name: str, msgtype: str, qos: Sequence[QosProfile] = (),
+                  definition: str | None = None, type_hash: str | None = None) -> None:
         """Declare a topic; its MCAP channel is created now (``qos`` = the offered profiles of
-        the publishers, the same list goes to metadata.yaml)."""
+        the publishers, the same list goes to metadata.yaml). ``definition`` and ``type_hash``
+        default to the installed interface package's; a copied bag passes its own, so that
+        it needs no interface package and keeps what was recorded."""
         if self.closed:
             raise BagError('bag is closed')
         if name in self.topics:
             raise BagError(f'topic {name} added twice')
         _split_type(msgtype)
-        t = _Topic(name, msgtype, list(qos))
+        t = _Topic(name, msgtype, list(qos), definition=definition, hash=type_hash)
         self._register(t)
         self.topics[name] = t
 
@@ -378,7 +394,7 @@ class BagWriter:
                 {'topic_metadata': {'name': t.name, 'type': t.msgtype,
                                     'serialization_format': MESSAGE_ENCODING,
                                     'offered_qos_profiles': [q.as_dict() for q in t.qos],
-                                    'type_description_hash': type_hash(t.msgtype)},
+                                    'type_description_hash': t.type_hash()},
                  'message_count': t.count}
                 for t in self.topics.values()],
             'compression_format': '',    # chunk compression is storage-level, as rosbag2 does
@@ -489,9 +505,41 @@ class RawMessage:
 
 
 @dataclass
+class RecoveredFile:
+    """A bag file that was not closed (no summary, no footer: its recorder was killed), read as
+    far as its records are whole. ``end`` is the byte offset where the readable part ends (the
+    end of the last complete record), ``size`` the file's size; ``messages`` were recovered;
+    ``stopped`` says why reading stopped there; ``data_complete`` means that the data section
+    ended (only the summary and footer are missing, nothing was lost)."""
+
+    path: Path
+    messages: int
+    end: int
+    size: int
+    stopped: str
+    data_complete: bool = False
+
+    def describe(self) -> str:
+        """One line for the user: what was recovered and what is lost."""
+        if self.data_complete:
+            return (f'{self.path} was not closed (killed while closing?): its data is complete, '
+                    f'{self.messages} messages; only the index at its end is missing')
+        lost = 'the tail after the last complete chunk is lost'
+        if self.stopped.startswith('corrupt'):
+            lost = f'reading stopped at a {self.stopped}; the rest is lost'
+        return (f'{self.path} was not closed (recorder killed?): recovered {self.messages} '
+                f'messages up to byte {self.end} of {self.size}; {lost}')
+
+
+@dataclass
 class BagInfo:
     """What a bag holds: ``topics`` {name: type}, ``counts`` {name: messages}, ``custom`` (the
-    ``tsmc_ros`` record, strings), ``qos`` {name: offered QoS dicts}, ``files``."""
+    ``tsmc_ros`` record, strings), ``qos`` {name: offered QoS dicts}, ``files``.
+
+    ``recovery`` lists the files that were not closed (see :class:`RecoveredFile`): their counts
+    are the messages actually recovered, and every reader of this module returns those.
+    ``definitions`` and ``type_hashes`` {name: text} are the channels' schema data and
+    ``topic_type_hash`` (what a copy of the bag needs to declare the same topics)."""
 
     path: Path
     files: list[Path]
@@ -499,6 +547,9 @@ class BagInfo:
     counts: dict[str, int]
     qos: dict[str, list[dict[str, Any]]]
     custom: dict[str, str] = field(default_factory=dict)
+    recovery: list[RecoveredFile] = field(default_factory=list)
+    definitions: dict[str, str] = field(default_factory=dict)
+    type_hashes: dict[str, str] = field(default_factory=dict)
 
     @property
     def run_name(self) -> str:
@@ -506,12 +557,21 @@ class BagInfo:
         return (self.custom.get('controller_type') or self.custom.get('run_name')
                 or (self.path.name if self.path.is_dir() else self.path.stem))
 
+    @property
+    def recovered(self) -> bool:
+        """True if some file was not closed and was read only up to its last complete record."""
+        return bool(self.recovery)
+
+    def warnings(self) -> list[str]:
+        """One line per file that was not closed (empty for a complete bag)."""
+        return [r.describe() for r in self.recovery]
+
 
 def bag_files(path: Path) -> list[Path]:
     """The MCAP files of a bag directory (order of metadata.yaml) or ``[path]`` for a file."""
     path = Path(path)
     if not path.exists():
-        raise BagError(f'no bag at {path}')
+        raise BagError(f'no bag at {path}: nothing there; give a bag directory or .mcap file')
     if path.is_file():
         return [path]
     meta = path / 'metadata.yaml'
@@ -521,14 +581,16 @@ def bag_files(path: Path) -> list[Path]:
             files = [path / Path(p).name for p in info['relative_file_paths']]
         except (yaml.YAMLError, KeyError, TypeError) as exc:
             why = ' '.join(str(exc).split())      # YAML errors span lines: keep the error one line
-            raise BagError(f'{meta}: not a rosbag2 metadata file ({why})') from exc
+            raise BagError(f'{meta}: not a rosbag2 metadata file ({why}); move it away to read '
+                           'the .mcap files without it') from exc
         missing = [str(f) for f in files if not f.is_file()]
         if missing:
             raise BagError(f'{path}: files listed in metadata.yaml are missing: {missing}')
         return files
     files = sorted(path.glob('*.mcap'), key=lambda p: _split_index(p))
     if not files:
-        raise BagError(f'{path} holds no metadata.yaml and no .mcap file: not a bag')
+        raise BagError(f'{path} holds no metadata.yaml and no .mcap file: not a bag; give the '
+                       'bag directory the recorder wrote (or one of its .mcap files)')
     return files
 
 
@@ -537,68 +599,352 @@ def _split_index(p: Path) -> tuple[int, str]:
     return (int(m.group(1)) if m else 0, p.name)
 
 
-def _check_file(f: Path) -> None:
+def _corrupt(f: Path, exc: BaseException) -> BagError:
+    """A closed file whose records do not decode: nothing here can repair it."""
+    why = ' '.join(f'{type(exc).__name__}: {exc}'.split())
+    return BagError(f'{f} is corrupt ({why}): the file was damaged after it was written; copy '
+                    'it again from where it was recorded, or record the run again')
+
+
+def _check_file(f: Path) -> bool:
+    """True for a closed MCAP file (footer and trailing magic), False for one that was not
+    closed (read by :func:`_scan`); BagError for a file that is no MCAP at all."""
     size = f.stat().st_size
     if size == 0:
-        raise BagError(f'{f} is empty (0 bytes): the recording never started')
+        return False             # a killed recorder's buffered first bytes: see _bag_scans
     with open(f, 'rb') as fh:
         head = fh.read(8)
         fh.seek(max(0, size - 8))
         tail = fh.read(8)
-    if head != MCAP_MAGIC:
-        raise BagError(f'{f} is not an MCAP file (bad magic)')
-    if tail != MCAP_MAGIC or size < 16:
-        raise BagError(f'{f} is truncated (no MCAP footer, {size} bytes): the recorder was '
-                       'killed before closing the bag; `mcap recover` can salvage the messages')
+    if head != MCAP_MAGIC[:len(head)]:
+        raise BagError(f'{f} is not an MCAP file (bad magic): give a rosbag2 MCAP bag (the '
+                       'directory the recorder wrote, or its .mcap file)')
+    return size >= 16 and tail == MCAP_MAGIC
 
 
 def _reader(fh: Any) -> Any:
     from mcap.reader import make_reader
-    return make_reader(fh)
+    return make_reader(fh, validate_crcs=True)    # a damaged chunk fails, is not read as data
+
+
+# --------------------------------------------------------------------------------------------
+# files that were not closed: read record by record as far as the records are whole
+
+_REC_HEAD = struct.Struct('<BQ')       # opcode, record length
+_CHANNEL_ID = struct.Struct('<H')      # first field of a message record
+_MESSAGE_TIMES = struct.Struct('<IQQ')  # then sequence, log time, publish time; then the data
+
+
+@dataclass
+class _Scan:
+    """What the complete records of a file that was not closed hold."""
+
+    size: int
+    end: int = 0                                        # end of the last complete record
+    profile: str | None = None                          # None: no complete header record
+    schemas: dict[int, Any] = field(default_factory=dict)      # mcap Schema records
+    channels: dict[int, Any] = field(default_factory=dict)     # mcap Channel records
+    chunks: list[int] = field(default_factory=list)     # start offsets of the complete chunks
+    counts: dict[int, int] = field(default_factory=dict)       # channel id -> messages
+    messages: int = 0
+    metadata: list[tuple[str, dict[str, str]]] = field(default_factory=list)
+    stopped: str = ''
+    data_complete: bool = False
+
+
+def _chunk_records(chunk: Any) -> tuple[bytes, list[tuple[int, int, int]]]:
+    """A complete chunk's decompressed records and (opcode, body offset, body length) of each;
+    raises on a chunk that does not decompress to its size and CRC (a torn or damaged write)."""
+    data = _decompress(chunk.compression, chunk.data, chunk.uncompressed_size)
+    if len(data) != chunk.uncompressed_size:
+        raise BagError(f'decompresses to {len(data)} bytes, not {chunk.uncompressed_size}')
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise BagError('CRC mismatch')
+    out = []
+    off, end = 0, len(data)
+    unpack = _REC_HEAD.unpack_from
+    while off < end:
+        if off + 9 > end:
+            raise BagError(f'record header cut at {off} of {end}')
+        op, ln = unpack(data, off)
+        if off + 9 + ln > end:
+            raise BagError(f'record at {off} runs past the chunk end')
+        out.append((op, off + 9, ln))
+        off += 9 + ln
+    return data, out
+
+
+def _walk(f: Path, collect: bool | set[str] = False
+          ) -> tuple[_Scan, list[tuple[int, int, RawMessage]]]:
+    """Read a file that was not closed as ``mcap recover`` does: every complete record up to
+    the first one that cannot be read whole. A chunk counts only if it is complete and decodes
+    (it is dropped whole otherwise: a cut chunk cannot be trusted in part). With ``collect``
+    (True = every topic, or a set of topics), the messages too, as (log time, file order,
+    RawMessage). Records are framed here (the length is checked against the file size before a
+    record is parsed) and parsed with mcap's record classes: mcap's StreamReader would hand a cut
+    chunk over as a short one."""
+    import mmap
+    from mcap.data_stream import ReadDataStream
+    from mcap.opcode import Opcode
+    from mcap.records import Channel, Chunk, Header, Metadata, Schema
+
+    def rd(body: bytes) -> Any:
+        return ReadDataStream(io.BytesIO(body))
+
+    size = f.stat().st_size
+    sc = _Scan(size)
+    msgs: list[tuple[int, int, RawMessage]] = []
+    if size < 8:
+        sc.stopped = 'the file ends inside the MCAP magic' if size else 'the file is empty'
+        return sc, msgs
+    sc.end = 8
+    with open(f, 'rb') as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+        off = 8
+        order = 0
+
+        def message(buf: Any, at: int, ln: int, schemas: dict[int, Any],
+                    channels: dict[int, Any], counts: dict[int, int],
+                    out: list[tuple[int, int, RawMessage]]) -> None:
+            nonlocal order
+            if ln < 22:
+                raise BagError(f'message record of {ln} bytes')
+            (cid,) = _CHANNEL_ID.unpack_from(buf, at)
+            if cid not in channels:
+                raise BagError(f'message on channel {cid}, which was never declared')
+            counts[cid] = counts.get(cid, 0) + 1
+            if collect is False:                    # counting only: the id is enough
+                return
+            ch = channels[cid]
+            if collect is True or ch.topic in collect:   # type: ignore[operator]
+                seq, log, pub = _MESSAGE_TIMES.unpack_from(buf, at + 2)
+                sch = schemas.get(ch.schema_id)
+                out.append((log, order, RawMessage(ch.topic, sch.name if sch else '', log, pub,
+                                                   seq, bytes(buf[at + 22:at + ln]))))
+                order += 1
+
+        while True:
+            if off + 9 > size:
+                sc.stopped = 'end of file' if off == size else f'record cut at byte {off}'
+                break
+            op, ln = _REC_HEAD.unpack_from(mm, off)
+            if off + 9 + ln > size:
+                sc.stopped = f'record cut at byte {off}'
+                break
+            body = mm[off + 9:off + 9 + ln]
+            what = Opcode(op).name.lower() if op in Opcode._value2member_map_ else f'op {op}'
+            try:
+                if sc.profile is None and op != Opcode.HEADER:
+                    raise BagError('the first record is no header')
+                if op == Opcode.HEADER:
+                    sc.profile = Header.read(rd(body)).profile
+                elif op == Opcode.SCHEMA:
+                    s = Schema.read(rd(body))
+                    sc.schemas[s.id] = s
+                elif op == Opcode.CHANNEL:
+                    c = Channel.read(rd(body))
+                    sc.channels[c.id] = c
+                elif op == Opcode.MESSAGE:
+                    message(body, 0, ln, sc.schemas, sc.channels, sc.counts, msgs)
+                    sc.messages += 1
+                elif op == Opcode.CHUNK:
+                    # apply a chunk's records only once all of them have been read
+                    schemas, channels = dict(sc.schemas), dict(sc.channels)
+                    counts: dict[int, int] = {}
+                    got: list[tuple[int, int, RawMessage]] = []
+                    n0 = order
+                    try:
+                        data, recs = _chunk_records(Chunk.read(rd(body)))
+                        for cop, at, cln in recs:
+                            if cop == Opcode.MESSAGE:
+                                message(data, at, cln, schemas, channels, counts, got)
+                            elif cop == Opcode.SCHEMA:
+                                s = Schema.read(rd(data[at:at + cln]))
+                                schemas[s.id] = s
+                            elif cop == Opcode.CHANNEL:
+                                c = Channel.read(rd(data[at:at + cln]))
+                                channels[c.id] = c
+                    except Exception:
+                        order = n0
+                        raise
+                    sc.schemas, sc.channels = schemas, channels
+                    for cid, n in counts.items():
+                        sc.counts[cid] = sc.counts.get(cid, 0) + n
+                    sc.messages += sum(counts.values())
+                    sc.chunks.append(off)
+                    msgs.extend(got)
+                elif op == Opcode.METADATA:
+                    md = Metadata.read(rd(body))
+                    sc.metadata.append((md.name, dict(md.metadata)))
+                elif op in (Opcode.DATA_END, Opcode.FOOTER):
+                    sc.data_complete = True
+                    sc.end = off + 9 + ln
+                    break
+                # message indexes, attachments, unknown records: nothing to read from them
+            except Exception as exc:
+                why = ' '.join(str(exc).split())
+                sc.stopped = f'corrupt {what} record at byte {off} ({why})'
+                break
+            off += 9 + ln
+            sc.end = off
+    return sc, msgs
+
+
+_SCANS: dict[tuple[str, int, int], _Scan] = {}
+_SCANS_LOCK = threading.Lock()      # campaign and bench threads may read bags at once
+
+
+def _scan(f: Path) -> _Scan:
+    """:func:`_walk` without the messages, cached per file state (every reader of a bag calls
+    it, and the tools call several readers)."""
+    st = f.stat()
+    key = (str(f.resolve()), st.st_size, st.st_mtime_ns)
+    with _SCANS_LOCK:
+        got = _SCANS.get(key)
+    if got is None:
+        got = _walk(f)[0]
+        with _SCANS_LOCK:
+            while len(_SCANS) >= 8:
+                _SCANS.pop(next(iter(_SCANS)))
+            _SCANS[key] = got
+    return got
+
+
+def _nothing_to_recover(f: Path, sc: _Scan) -> BagError:
+    if sc.size == 0:
+        return BagError(f'{f} is empty (0 bytes): the recording never started or its recorder '
+                        'was killed before writing; nothing to recover, record the run again')
+    if sc.stopped.startswith('corrupt'):
+        return BagError(f'{f} was not closed and holds no readable message: {sc.stopped}; '
+                        'nothing to recover, record the run again')
+    return BagError(f'{f} is truncated (no MCAP footer, {sc.size} bytes) and holds no complete '
+                    'chunk of messages: its recorder was killed before writing one; nothing to '
+                    'recover, record the run again')
+
+
+def _bag_scans(path: Path) -> tuple[list[Path], dict[Path, _Scan]]:
+    """The files of a bag, and a :class:`_Scan` for each one that was not closed. A file that
+    is not closed and recovers nothing (0 bytes: a killed recorder's first bytes sat in its
+    write buffer) is an error only when the whole bag then holds nothing: a split bag's last
+    file may be just that."""
+    files = bag_files(Path(path))
+    scans = {f: _scan(f) for f in files if not _check_file(f)}
+    for f, sc in scans.items():
+        if sc.profile is not None and sc.profile != PROFILE:
+            raise BagError(f'{f}: MCAP profile {sc.profile!r}, not ros2: not a ROS 2 bag')
+    if scans and all(sc.messages == 0 for sc in scans.values()) and len(scans) == len(files):
+        f = files[0]
+        raise _nothing_to_recover(f, scans[f])
+    return files, scans
+
+
+def _recovered(f: Path, sc: _Scan) -> RecoveredFile:
+    return RecoveredFile(f, sc.messages, sc.end, sc.size, sc.stopped, sc.data_complete)
 
 
 def read_info(path: Path) -> BagInfo:
-    """Topics, counts, QoS and the ``tsmc_ros`` metadata of a bag (directory or .mcap file)."""
+    """Topics, counts, QoS and the ``tsmc_ros`` metadata of a bag (directory or .mcap file).
+
+    A file that was not closed (no footer: its recorder was killed) is read up to its last
+    complete record; its counts are the messages recovered, and ``recovery`` says so."""
     path = Path(path)
-    files = bag_files(path)
+    files, scans = _bag_scans(path)
     topics: dict[str, str] = {}
     counts: dict[str, int] = {}
     qos: dict[str, list[dict[str, Any]]] = {}
     custom: dict[str, str] = {}
+    recovery: list[RecoveredFile] = []
+    definitions: dict[str, str] = {}
+    hashes: dict[str, str] = {}
+
+    def channel(ch: Any, sch: Any, n: int) -> None:
+        topics[ch.topic] = sch.name if sch else ''
+        counts[ch.topic] = counts.get(ch.topic, 0) + n
+        q = ch.metadata.get('offered_qos_profiles', '')
+        qos[ch.topic] = yaml.safe_load(q) or [] if q else []
+        definitions[ch.topic] = bytes(sch.data).decode('utf-8', 'replace') if sch else ''
+        hashes[ch.topic] = ch.metadata.get('topic_type_hash', '')
+
     for f in files:
-        _check_file(f)
+        sc = scans.get(f)
+        if sc is not None:
+            for cid, ch in sc.channels.items():
+                channel(ch, sc.schemas.get(ch.schema_id), sc.counts.get(cid, 0))
+            for name, md in sc.metadata:
+                if name == TSMC_RECORD:
+                    custom.update(md)
+            recovery.append(_recovered(f, sc))
+            continue
         try:
             with open(f, 'rb') as fh:
                 r = _reader(fh)
                 if r.get_header().profile != PROFILE:
-                    raise BagError(f'{f}: MCAP profile {r.get_header().profile!r}, not ros2')
+                    raise BagError(f'{f}: MCAP profile {r.get_header().profile!r}, not ros2: '
+                                   'not a ROS 2 bag')
                 s = r.get_summary()
                 if s is None:
-                    raise BagError(f'{f} has no summary section: truncated or written without one')
+                    raise BagError(f'{f} has no summary section: written without one; '
+                                   '`tsmc recover` rewrites it with one')
                 for cid, ch in s.channels.items():
-                    sch = s.schemas.get(ch.schema_id)
-                    topics[ch.topic] = sch.name if sch else ''
-                    counts[ch.topic] = counts.get(ch.topic, 0) + \
-                        (s.statistics.channel_message_counts.get(cid, 0) if s.statistics else 0)
-                    q = ch.metadata.get('offered_qos_profiles', '')
-                    qos[ch.topic] = yaml.safe_load(q) or [] if q else []
+                    channel(ch, s.schemas.get(ch.schema_id),
+                            s.statistics.channel_message_counts.get(cid, 0) if s.statistics
+                            else 0)
                 for m in r.iter_metadata():
                     if m.name == TSMC_RECORD:
                         custom.update(m.metadata)
         except BagError:
             raise
         except Exception as exc:  # mcap raises plain exceptions for corrupt records
-            raise BagError(f'{f} is corrupt or truncated: {type(exc).__name__}: {exc}') from exc
-    return BagInfo(path, files, topics, counts, qos, custom)
+            raise _corrupt(f, exc) from exc
+    return BagInfo(path, files, topics, counts, qos, custom, recovery, definitions, hashes)
+
+
+def verify(path: Path) -> None:
+    """Decompress and CRC-check every chunk of a bag's closed files (read_info reads only their
+    summaries); BagError naming the first damaged file. Files that were not closed were
+    checked record by record when they were scanned."""
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Chunk
+
+    files, scans = _bag_scans(Path(path))
+    for f in files:
+        if f in scans:
+            continue
+        try:
+            with open(f, 'rb') as fh:
+                s = _reader(fh).get_summary()
+                for ci in sorted(s.chunk_indexes if s else [],
+                                 key=lambda c: c.chunk_start_offset):
+                    fh.seek(ci.chunk_start_offset)
+                    head = fh.read(9)
+                    op, ln = _REC_HEAD.unpack(head)
+                    if op != _OP_CHUNK or ln + 9 != ci.chunk_length:
+                        raise BagError(f'no chunk of {ci.chunk_length} bytes at byte '
+                                       f'{ci.chunk_start_offset}')
+                    try:
+                        _chunk_records(Chunk.read(ReadDataStream(io.BytesIO(fh.read(ln)))))
+                    except Exception as exc:
+                        raise BagError(f'chunk at byte {ci.chunk_start_offset}: {exc}') from exc
+        except Exception as exc:
+            raise _corrupt(f, exc) from exc
 
 
 def iter_raw(path: Path, topics: Iterable[str] | None = None,
              progress: Callable[[int], None] | None = None) -> Iterator[RawMessage]:
-    """Serialized messages of a bag in log-time order (file after file)."""
+    """Serialized messages of a bag in log-time order (file after file); of a file that was
+    not closed, those up to its last complete record."""
     want = None if topics is None else set(topics)
     n = 0
-    for f in bag_files(Path(path)):
-        _check_file(f)
+    files, scans = _bag_scans(Path(path))
+    for f in files:
+        if f in scans:
+            got = _walk(f, True if want is None else want)[1]
+            got.sort(key=lambda x: (x[0], x[1]))        # log time, then file order: as mcap
+            for _, _, m in got:
+                n += 1
+                if progress is not None and n % 10000 == 0:
+                    progress(n)
+                yield m
+            continue
         try:
             with open(f, 'rb') as fh:
                 for sch, ch, msg in _reader(fh).iter_messages(topics=want):
@@ -610,7 +956,7 @@ def iter_raw(path: Path, topics: Iterable[str] | None = None,
         except BagError:
             raise
         except Exception as exc:
-            raise BagError(f'{f} is corrupt or truncated: {type(exc).__name__}: {exc}') from exc
+            raise _corrupt(f, exc) from exc
 
 
 def read_joint_states(path: Path, topics: Sequence[str],
@@ -718,14 +1064,16 @@ def _fast_columns(path: Path, wanted: Sequence[str],
     topics left out of the result go the generic way."""
     per_file: list[dict[str, _Columns] | None] = []
     n_done = 0
-    for f in bag_files(Path(path)):
-        _check_file(f)
+    files, scans = _bag_scans(Path(path))
+    for f in files:
         try:
-            got = _fast_file(f, wanted)
-        except BagError:
-            raise
+            got = _fast_file(f, wanted, scans.get(f))
+        except BagError as exc:
+            if f in scans:
+                raise
+            raise _corrupt(f, exc) from exc
         except Exception as exc:
-            raise BagError(f'{f} is corrupt or truncated: {type(exc).__name__}: {exc}') from exc
+            raise _corrupt(f, exc) from exc
         per_file.append(got)
         if got is None:
             return {}
@@ -754,28 +1102,37 @@ def _fast_columns(path: Path, wanted: Sequence[str],
     return out
 
 
-def _fast_file(f: Path, wanted: Sequence[str]) -> dict[str, _Columns] | None:
+def _fast_file(f: Path, wanted: Sequence[str], scan: _Scan | None = None
+               ) -> dict[str, _Columns] | None:
     """Columns of one MCAP file, or None when it cannot be read chunk-wise (no summary, no
-    chunk indexes, or messages outside chunks)."""
-    with open(f, 'rb') as fh:
-        r = _reader(fh)
-        s = r.get_summary()
+    chunk indexes, or messages outside chunks). A file that was not closed comes with its
+    ``scan``, whose complete chunks stand in for the chunk indexes of the summary."""
+    if scan is not None:
         raw = f.read_bytes()
-    if s is None or not s.chunk_indexes or s.statistics is None:
-        return None
-    chan = {cid: ch.topic for cid, ch in s.channels.items() if ch.topic in wanted}
+        channels, expected = scan.channels, scan.messages
+        chunk_offsets = list(scan.chunks)
+    else:
+        with open(f, 'rb') as fh:
+            r = _reader(fh)
+            s = r.get_summary()
+            raw = f.read_bytes()
+        if s is None or not s.chunk_indexes or s.statistics is None:
+            return None
+        channels, expected = s.channels, s.statistics.message_count
+        chunk_offsets = sorted(ci.chunk_start_offset for ci in s.chunk_indexes)
+    chan = {cid: ch.topic for cid, ch in channels.items() if ch.topic in wanted}
     # Decompress every chunk into one buffer; message offsets are then global.
     parts: list[bytes] = []
     base = 0
     offsets: dict[int, list[int]] = {cid: [] for cid in chan}
     total = 0
     unpack = _MSG_HEAD.unpack_from
-    for ci in sorted(s.chunk_indexes, key=lambda c: c.chunk_start_offset):
-        o = ci.chunk_start_offset
+    for chunk_start in chunk_offsets:
+        o = chunk_start
         if raw[o] != _OP_CHUNK:
             return None
         o += 9 + 8 + 8                          # opcode, length, start and end time
-        (usize,) = struct.unpack_from('<Q', raw, o)
+        usize, crc = struct.unpack_from('<QI', raw, o)
         o += 8 + 4                              # uncompressed size, crc
         (clen,) = struct.unpack_from('<I', raw, o)
         comp = raw[o + 4:o + 4 + clen].decode()
@@ -784,8 +1141,10 @@ def _fast_file(f: Path, wanted: Sequence[str]) -> dict[str, _Columns] | None:
         o += 8
         data = _decompress(comp, raw[o:o + rlen], usize)
         if len(data) != usize:
-            raise BagError(f'{f}: chunk at {ci.chunk_start_offset} decompresses to '
-                           f'{len(data)} bytes, expected {usize}')
+            raise BagError(f'chunk at byte {chunk_start} decompresses to {len(data)} bytes, '
+                           f'expected {usize}')
+        if crc and zlib.crc32(data) != crc:     # ~5 % of the read time: no silent garbage
+            raise BagError(f'chunk at byte {chunk_start}: CRC mismatch')
         off, end = 0, len(data)
         while off < end:
             op, ln, cid = unpack(data, off)
@@ -797,7 +1156,7 @@ def _fast_file(f: Path, wanted: Sequence[str]) -> dict[str, _Columns] | None:
             off += 9 + ln
         parts.append(data)
         base += end
-    if total != s.statistics.message_count:
+    if total != expected:
         return None                             # messages outside chunks: generic path
     buf = np.frombuffer(b''.join(parts), dtype=np.uint8)
     out: dict[str, _Columns] = {}

@@ -69,6 +69,8 @@ def load_run(bag: Path, progress: Callable[[int], None] | None = None,
 
     bag = Path(bag)
     info = read_info(bag)
+    for w in info.warnings():       # a killed recorder's bag: say what is lost, then use the rest
+        print(f'tsmc metrics: warning: {w}', file=sys.stderr)
     ours = [t for t in info.topics if t in topics.PACKAGE_TOPICS]
     if not ours:
         raise BagError(f'{bag}: none of the tsmc_ros topics are in this bag (it has '
