@@ -17,8 +17,13 @@ cannot tell which. Both go to ``/diagnostics`` (1 Hz) and into the bag metadata 
 parameters are read once ``param_delay`` s after start and again at shutdown, through their
 ``list_parameters`` / ``get_parameters`` services with short timeouts, never on the message path.
 
-SIGINT / SIGTERM: subscriptions stop, the queue already received is written, the MCAP is finished
-(summary, footer) and ``metadata.yaml`` written; exit code 0.
+SIGINT / SIGTERM: the backlog is drained (until every topic is settled: see ``Recorder.drain``),
+subscriptions stop, the MCAP is finished (summary, footer) and ``metadata.yaml`` written; exit
+code 0. Each stage prints a ``tsmc_recorder: closing: ...`` line, so that a runner can tell a
+close at work from a hung one, and the closing line says how long the close took. A topic whose
+completeness cannot be proven (a matched publisher delivered nothing and announced no count) is
+reported "unverified", not as 0 lost. Killed outright, the recorder leaves every chunk it wrote
+readable (``tsmc recover``).
 
 Parameters (config/recorder.yaml): output, overwrite, topics, run_name, controller_type, seed,
 metadata_json, split_size_mb, split_duration, compression, chunk_size, nominal_period,
@@ -546,6 +551,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = StopFlag()
     node = None
     rc = 0
+    t_signal = float('nan')
     executor = EventsExecutor()
     try:
         try:
@@ -564,6 +570,7 @@ def main(argv: list[str] | None = None) -> int:
         # descheduled or paused when the signal came wakes with its readers not yet filled,
         # and what overflowed them comes back only with a writer's repair (Recorder.drain).
         # Each stage is announced on stdout: a runner waiting for the close sees progress.
+        t_signal = time.monotonic()
         print('tsmc_recorder: closing: draining the backlog', flush=True)
         node.drain(executor, time.time_ns())
         print('tsmc_recorder: closing: stopping subscriptions', flush=True)
@@ -585,7 +592,8 @@ def main(argv: list[str] | None = None) -> int:
                       f'messages, {node.total_lost} drops, {node.gaps} stamp gaps'
                       + (f'; LOST {lost}' if lost else '')
                       + (f'; unverified {", ".join(unv)} (a matched publisher delivered '
-                         'nothing and announced no count)' if unv else ''), flush=True)
+                         'nothing and announced no count)' if unv else '')
+                      + f'; close took {time.monotonic() - t_signal:.2f} s', flush=True)
             except TsmcError as exc:
                 print(f'tsmc recorder: error closing the bag: {exc}', file=sys.stderr)
                 rc = 1
