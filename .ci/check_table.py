@@ -9,15 +9,22 @@ from pathlib import Path
 BEGIN, END = '<!-- table-one:begin -->', '<!-- table-one:end -->'
 
 
+def rows(text: str) -> list[str]:
+    """The table's lines: heading and rule first, then the rows sorted (table.md lists the
+    controllers in the order they ran, the README in its own order)."""
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip().startswith('|')]
+    return lines[:2] + sorted(lines[2:])
+
+
 def main(readme: str, table: str) -> int:
     text = Path(readme).read_text()
     m = re.search(re.escape(BEGIN) + r'\n(.*?)\n' + re.escape(END), text, re.S)
     if not m:
         print(f'check_table: {readme} has no {BEGIN} ... {END} block', file=sys.stderr)
         return 1
-    want = m.group(1).strip().splitlines()
+    want = rows(m.group(1))
     try:
-        got = Path(table).read_text().strip().splitlines()
+        got = rows(Path(table).read_text())
     except OSError as exc:
         print(f'check_table: cannot read {table}: {exc}', file=sys.stderr)
         return 1
