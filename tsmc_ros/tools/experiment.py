@@ -109,7 +109,11 @@ class DiagnosticsMonitor:
         # This process is a DDS participant too: same loopback-only discovery as its children.
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
         self.ctx = Context()
-        rclpy.init(context=self.ctx, domain_id=int(env['ROS_DOMAIN_ID']))
+        # rclpy's own SIGINT handler would shut this context down and swallow a Ctrl-C, so the
+        # run loop saw children exiting instead of an interrupt: keep Python's KeyboardInterrupt
+        from rclpy.signals import SignalHandlerOptions
+        rclpy.init(context=self.ctx, domain_id=int(env['ROS_DOMAIN_ID']),
+                   signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('tsmc_experiment_monitor', context=self.ctx)
         self.values: dict[str, str] = {}
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag, 10)
@@ -162,7 +166,6 @@ def _wait_for_matched(rec: Child, names: tuple[str, ...], timeout: float,
                          f'({rec.log_path}):\n{rec.tail(15)}')
 
 
-TABLE_FILES = ('table.md', 'table.csv', 'table.json')
 # How long a stopping child may show no progress before it is killed (procs.Child.stop).
 CLOSE_IDLE_S = 15.0
 
@@ -326,8 +329,9 @@ def _main(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     # The tables and the summary describe a finished experiment: an earlier one's must not sit
     # beside this one's bags if this one is interrupted (they are written again at the end).
-    for name in (*TABLE_FILES, 'summary.md'):
-        (out / name).unlink(missing_ok=True)
+    for f in [*out.glob('table*.md'), *out.glob('table*.csv'), *out.glob('table*.json'),
+              out / 'summary.md']:
+        f.unlink(missing_ok=True)
     env = ros_env(args.domain_id)
     plant_overrides = {**SCENARIOS[args.scenario], **plant_set(args.overrides)}
     results: list[RunResult] = []
