@@ -176,3 +176,42 @@ def test_replayed_states_reproduce_the_recorded_commands(experiment: tuple[Path,
     replayed = np.array([got[s] for s in recorded.stamp_ns.tolist()])
     assert np.array_equal(replayed, recorded.effort)
     assert np.abs(recorded.effort).max() > 0.1          # a run that drove the arm
+
+
+def test_ctrl_c_leaves_closed_bags_and_no_tables_and_a_rerun_works(
+        experiment: tuple[Path, str], tmp_path: Path, ros_env: dict[str, str]) -> None:
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) during the first run
+    of an experiment whose output holds an earlier complete one: exit 130 with one line, the
+    interrupted run's bag closed and readable, no table or summary of the earlier experiment
+    left beside it; the same command then runs to the end."""
+    import os
+    import shutil
+    import signal
+    out = tmp_path / 'out'
+    shutil.copytree(experiment[0], out)               # an earlier, complete experiment
+    shutil.rmtree(out / 'logs')                       # (its driver log has said 'sample 0')
+    assert (out / 'table.md').exists() and (out / 'summary.md').exists()
+    cmd = tsmc_cmd('experiment', '--out', str(out), '--duration', '1.0', '--controllers',
+                   'pd,tsmc', '--no-figures')
+    p = subprocess.Popen(cmd, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                         text=True, start_new_session=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        sim = out / 'logs' / 'pd' / 'sim_driver.log'
+        end = time.monotonic() + 120
+        while not (sim.exists() and 'sample 0' in sim.read_text(errors='replace')):
+            assert time.monotonic() < end and p.poll() is None, p.communicate()[0]
+            time.sleep(0.05)
+        os.killpg(p.pid, signal.SIGINT)
+        text = p.communicate(timeout=120)[0]
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130, text
+    assert 'tsmc experiment: interrupted' in text and 'Traceback' not in text, text
+    assert not list(out.glob('table*')) and not (out / 'summary.md').exists()
+    info = read_info(out / 'bags' / 'pd')                   # closed: footer, metadata.yaml
+    assert not info.recovered and (out / 'bags' / 'pd' / 'metadata.yaml').exists()
+    rerun = subprocess.run(cmd, env=ros_env, capture_output=True, text=True, timeout=300)
+    assert rerun.returncode == 0, rerun.stdout + rerun.stderr
+    assert (out / 'table.md').exists() and (out / 'summary.md').exists()
