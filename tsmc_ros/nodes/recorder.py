@@ -430,7 +430,8 @@ class Recorder(Node):
         no count it announced proves the bag already complete."""
         out = []
         for t, sub in zip(self.types, self.subs):
-            if sub is None or sub.get_publisher_count() == 0:
+            own = 1 if t == topics.DIAGNOSTICS else 0    # our own status writer is matched too
+            if sub is None or sub.get_publisher_count() <= own:
                 continue                     # no writer left: nothing more can come
             if self.last_source_ns[t] >= t_signal_ns:
                 continue                     # in-order delivery: everything earlier is in
