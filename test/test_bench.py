@@ -16,7 +16,7 @@ import pytest
 
 from conftest import tsmc_cmd
 from tsmc_ros.tools import procs
-from tsmc_ros.tools.bench import cli, memory, recorder, report, stats
+from tsmc_ros.tools.bench import closecost, cli, memory, recorder, report, stats
 from tsmc_ros.tools.bench.common import PERIOD_NS, BenchConfig
 
 # (item, measurement) of every row the report must have; peak-memory rows checked separately.
@@ -51,26 +51,33 @@ EXPECTED_ROWS = [
     ('6', 'plant step (PyBullet + actuator solve) median'),
     ('7', 'metrics: JointState messages decoded per second'),
     ('7', 'metrics: wall time for the bag'),
+    # item 9 as --quick measures it: the loss report at 25 and 250 s, the rest at 25 s
+    ('9', 'loss report (LossLedger.report, 8 sample topics): 25 s of 1 kHz data'),
+    ('9', 'loss report (LossLedger.report, 8 sample topics): 250 s of 1 kHz data'),
+    ('9', 'loss report: time for 250 s / for 25 s (10x the samples; linear ~10)'),
+    ('9', 'recorder close (Recorder.close: loss report, metadata, bag close): 25 s of 1 kHz data'),
+    ('9', '`tsmc metrics` time (compute_and_write, tables): 25 s of 1 kHz data'),
 ]
 MEMORY = ['ping-pong (cdr): ping', 'ping-pong (cdr): pong', 'ping-pong (msg): ping',
           'ping-pong (msg): pong', 'lockstep: sim_driver', 'lockstep: controller',
           'composed: driver + controller', 'in-process backend', 'realtime: sim_driver',
           'realtime: controller', 'realtime: recorder', 'metrics', 'bare deadline loop',
           'realtime SCHED_FIFO 20: sim_driver', 'realtime SCHED_FIFO 20: controller',
-          'bare deadline loop, SCHED_FIFO 20']
+          'bare deadline loop, SCHED_FIFO 20', 'close cost (recorder close, metrics)']
 TARGETED = {'lockstep / ping-pong ceiling', 'lockstep, composed: real-time factor',
             'in-process backend: real-time factor', 'realtime miss rate - bare miss rate',
             'recorder: drops (all package topics, 1 kHz)',
             'SCHED_FIFO: realtime miss rate - bare miss rate',
             'SCHED_FIFO: recorder drops (recorder at normal priority)',
             'tsmc loop.step (filter + law + update) median',
-            'metrics: JointState messages decoded per second'}
+            'metrics: JointState messages decoded per second',
+            'loss report: time for 250 s / for 25 s (10x the samples; linear ~10)'}
 
 
 def _rows(text: str) -> dict[tuple[str, str], list[str]]:
     rows = {}
     for line in text.splitlines():
-        if re.match(r'\| [1-8] \|', line):
+        if re.match(r'\| [1-9] \|', line):
             cells = [c.strip() for c in line.strip().strip('|').split('|')]
             rows[(cells[0], cells[1])] = cells[2:]
     return rows
@@ -187,6 +194,43 @@ def test_memory_rows_keep_the_order_labels_were_recorded() -> None:
     rows = memory.rows({'b': [2.0, 4.0], 'a': [1.0]})
     assert [(r.item, r.name, r.unit, r.median) for r in rows] == [
         ('8', 'peak RSS: b', 'MB', 3.0), ('8', 'peak RSS: a', 'MB', 1.0)]
+
+
+def test_closecost_rows_have_a_ratio_row_for_every_tenfold_pair() -> None:
+    cfg = BenchConfig()
+    reps = [{'closecost': {'report': {'25': 0.001, '250': 0.004, '2500': 0.2},
+                           'close': {'25': 0.05, '250': 0.08},
+                           'metrics': {'25': 0.5, '250': 5.5},
+                           'record': {'25': 3.0, '250': 30.0}}}]
+    rows = {r.name: r for r in closecost.rows(reps, cfg)}
+    assert all(r.item == '9' for r in rows.values())
+    ratio = {n: r for n, r in rows.items() if r.unit == 'ratio'}
+    assert sorted(ratio) == sorted([
+        'loss report: time for 250 s / for 25 s (10x the samples; linear ~10)',
+        'loss report: time for 2500 s / for 250 s (10x the samples; linear ~10)',
+        'recorder close: time for 250 s / for 25 s (10x the samples; linear ~10)',
+        'tsmc metrics: time for 250 s / for 25 s (10x the samples; linear ~10)'])
+    v = {n.split(':')[0] + n.split('for')[1]: (r.median, r.verdict()) for n, r in ratio.items()}
+    assert v['loss report 2500 s / '] == (pytest.approx(50.0), '**not met**')
+    assert v['tsmc metrics 250 s / '] == (pytest.approx(11.0), 'met')
+    # --quick: the loss report at 25 and 250 s, the rest at 25 s, so one ratio row
+    quick = closecost.rows(reps, BenchConfig.quick_config())
+    assert [r.name for r in quick if r.unit == 'ratio'] == [
+        'loss report: time for 250 s / for 25 s (10x the samples; linear ~10)']
+
+
+def test_closecost_role_closes_a_recording_with_the_recorders_close(tmp_path: Path) -> None:
+    """The real Recorder.close on the recorder state of a short run (no ROS graph): a whole
+    bag, no loss, and the metrics of it."""
+    res = tmp_path / 'r.json'
+    assert closecost.role_closecost(res, ['0.5,5', '0.5', str(tmp_path)]) == 0
+    import json
+    out = json.loads(res.read_text())
+    assert set(out['report']) == {'0.5', '5'} and set(out['close']) == {'0.5'}
+    assert out['metrics']['0.5'] > 0 and out['bag_mb']['0.5'] > 0
+    assert not (tmp_path / 'closecost_0.5s').exists()             # the bag is removed after
+    table = json.loads((tmp_path / 'closecost_metrics_0.5s' / 'table.json').read_text())
+    assert list(table) == ['tsmc'] and len(table['tsmc']) == 3
 
 
 # ---------------------------------------------------------------- report

@@ -1193,11 +1193,12 @@ def _drop(out: dict[str, _Columns], chan: dict[int, str], failed: str, buf: np.n
 
 
 def _gather(buf: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
-    """(N, width) uint8: ``width`` bytes from each start offset (a join of slices: several
-    times faster than fancy indexing with an (N, width) index array)."""
-    mv = memoryview(buf)
-    rows = b''.join([mv[s:s + width] for s in starts.tolist()])
-    return np.frombuffer(rows, dtype=np.uint8).reshape(len(starts), width)
+    """(N, width) uint8: ``width`` bytes from each start offset: rows of a sliding-window view
+    of ``buf``, picked in C. (A join of N memoryview slices made one Python object per
+    message and grew faster than N: 0.2 s for 25 s of 1 kHz, 195 s for 2500 s; an (N, width)
+    index array is 8x the output.)"""
+    from numpy.lib.stride_tricks import sliding_window_view
+    return sliding_window_view(buf, width)[starts]
 
 
 def _decode_columns(buf: np.ndarray, rec: np.ndarray) -> _Columns | None:
@@ -1223,8 +1224,11 @@ def _decode_columns(buf: np.ndarray, rec: np.ndarray) -> _Columns | None:
     fixed[4:12] = False                         # header stamp
     for off, cnt in fields:
         fixed[off:off + 8 * cnt] = False        # array values
-    if not (m[:, fixed] == m[0, fixed]).all():
-        return None                             # names or lengths differ somewhere
+    # names or lengths differ somewhere: any fixed byte unlike the first message's (XOR over
+    # whole rows in blocks; column fancy indexing m[:, fixed] was 10x slower and grew faster)
+    keep = np.where(fixed, 0xFF, 0).astype(np.uint8)
+    if any(((m[i:i + 65536] ^ m[0]) & keep).any() for i in range(0, len(m), 65536)):
+        return None
     sec = m[:, 4:8].copy().view(e + 'i4')[:, 0].astype(np.int64)
     nsec = m[:, 8:12].copy().view(e + 'u4')[:, 0].astype(np.int64)
     arrays = tuple(m[:, off:off + 8 * cnt].copy().view(e + 'f8').astype(np.float64)

@@ -28,6 +28,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from tsmc_ros import topics
 
 # Sample topics and who publishes them: the driver's three, then the controller's answers.
@@ -93,8 +95,21 @@ class _Stamps:
         b[k] = 1
 
 
-def _indices(b: bytearray) -> set[int]:
-    return {i for i, v in enumerate(b) if v}
+def _bits(b: bytearray, length: int) -> np.ndarray:
+    """The bitmap ``b`` as a bool array of ``length`` (cut or padded with False): a copy, so
+    that no buffer export keeps ``b`` from growing afterwards."""
+    out = np.zeros(length, dtype=bool)
+    m = min(len(b), length)
+    if m:
+        out[:m] = np.frombuffer(b, dtype=np.uint8, count=m) != 0
+    return out
+
+
+def _last(a: np.ndarray) -> int:
+    """Index of the last True of ``a``, -1 if none."""
+    if not a.any():
+        return -1
+    return len(a) - 1 - int(np.argmax(a[::-1]))
 
 
 class LossLedger:
@@ -161,35 +176,48 @@ class LossLedger:
     def missing_by_stamps(self) -> dict[str, int]:
         """Samples proved published (see the module text) and not received, per topic; only
         from each topic's first received sample of a run on (the head is the sequence
-        numbers' business)."""
+        numbers' business).
+
+        Whole-array work on the bitmaps (boolean masks), linear in the run length: a recorder
+        closes a bag of hours at 1 kHz in well under a second."""
         st = self._stamps
         nruns = max((len(s.runs) for s in st.values()), default=0)
         out = {t: 0 for t in SAMPLE_TOPICS}
         if any(s.off for s in st.values()):
             return out
+        answer_topics = (topics.CURRENT_CMD, *CONTROLLER_STATE_TOPICS)
         for r in range(nruns):
-            got = {t: _indices(s.runs[r]) if r < len(s.runs) else set() for t, s in st.items()}
-            answers = set().union(*(got[t] for t in (topics.CURRENT_CMD,
-                                                     *CONTROLLER_STATE_TOPICS)))
-            proven: dict[str, set[int]] = {}
-            js = got[topics.JOINT_STATES] | answers
+            runs = {t: s.runs[r] if r < len(s.runs) else bytearray() for t, s in st.items()}
+            # past the last sample received on any topic every bitmap is 0: cut them there
+            length = max((b.rfind(1) + 1 for b in runs.values()), default=0)
+            if length == 0:
+                continue
+            got = {t: _bits(b, length) for t, b in runs.items()}
+            proven: dict[str, np.ndarray] = {}
+            js = got[topics.JOINT_STATES].copy()
+            for t in answer_topics:
+                js |= got[t]
             proven[topics.JOINT_STATES] = js
-            if js:
-                done = {k for k in js if k < max(js)}   # a later sample went out after these
+            top = _last(js)
+            if top >= 0:
+                done = js.copy()
+                done[top] = False            # a later sample went out after the others
                 for t in (topics.CLOCK, topics.GROUND_TRUTH):
                     proven[t] = done
-            cmd = got[topics.CURRENT_CMD] | set().union(*(got[t]
-                                                           for t in CONTROLLER_STATE_TOPICS))
+            cmd = got[topics.CURRENT_CMD].copy()
+            for t in CONTROLLER_STATE_TOPICS:
+                cmd |= got[t]
             proven[topics.CURRENT_CMD] = cmd
-            if got[topics.CURRENT_CMD]:
-                top = max(got[topics.CURRENT_CMD])
-                done = {k for k in got[topics.CURRENT_CMD] if k < top}
+            top = _last(got[topics.CURRENT_CMD])
+            if top >= 0:
+                done = got[topics.CURRENT_CMD].copy()
+                done[top] = False
                 for t in CONTROLLER_STATE_TOPICS:
                     proven[t] = done
             for t, p in proven.items():
-                if got[t]:
-                    lo = min(got[t])
-                    out[t] += sum(1 for k in p - got[t] if k > lo)
+                lo = runs[t].find(1)         # the topic's first sample of this run
+                if lo >= 0:
+                    out[t] += int(np.count_nonzero(p[lo + 1:] & ~got[t][lo + 1:]))
         return out
 
     def report(self, recorded: list[str] | None = None) -> dict[str, Any]:

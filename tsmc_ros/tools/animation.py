@@ -34,11 +34,15 @@ NEAR, FAR = 0.05, 10.0      # camera clip planes (m)
 
 @dataclass(frozen=True)
 class AnimationOptions:
-    """``fps`` frames per second of sim time (played back in real time); ``width`` x
-    ``height`` pixels; ``trail`` s of tool-tip path drawn behind the tip (0 = the whole run);
-    camera ``yaw``/``pitch`` (deg), ``distance`` (m) to ``target`` (m, base frame)."""
+    """``fps`` frames per second of sim time (played back in real time), and at most
+    ``max_frames`` frames (0 = no limit): a longer run becomes a time-lapse, its frames evenly
+    spaced in sim time (:func:`frame_rate`), so the cost of an animation does not grow with the
+    run; ``width`` x ``height`` pixels; ``trail`` s of tool-tip path drawn behind the tip (0 =
+    the whole run); camera ``yaw``/``pitch`` (deg), ``distance`` (m) to ``target`` (m, base
+    frame)."""
 
     fps: float = 8.0
+    max_frames: int = 400               # 50 s of sim time at 8 fps in real time
     width: int = 320
     height: int = 240
     trail: float = 0.0
@@ -193,14 +197,26 @@ def frame_indices(t: Array, fps: float) -> NDArray[np.int64]:
     return idx.astype(np.int64)
 
 
+def frame_rate(t_end: float, opt: AnimationOptions) -> float:
+    """Frames per second of sim time for a run of ``t_end`` s: ``opt.fps``, or fewer where that
+    would make more than ``opt.max_frames`` frames (:func:`frame_indices` gives
+    floor(t_end * rate) + 2 at most)."""
+    if opt.max_frames <= 0 or t_end <= 0:
+        return opt.fps
+    return min(opt.fps, max(opt.max_frames - 2, 1) / t_end)
+
+
 def render_frames(track: ArmTrack, opt: AnimationOptions = AnimationOptions()
                   ) -> list[Any]:
-    """The animation's frames as Pillow RGB images."""
+    """The animation's frames as Pillow RGB images (at most ``opt.max_frames``: a long run is
+    shown as a time-lapse, the caption says how much faster than real time)."""
     import tempfile
 
     from PIL import Image, ImageDraw
 
-    idx = frame_indices(track.t, opt.fps)
+    rate = frame_rate(float(track.t[-1]) if len(track.t) else 0.0, opt)
+    speed = opt.fps / rate                  # playback is opt.fps frames per wall second
+    idx = frame_indices(track.t, rate)
     chain = Chain.from_urdf(track.urdf, track.joint_names)
     tip_link = chain.joints[-1].child
     with tempfile.TemporaryDirectory() as d:
@@ -209,7 +225,7 @@ def render_frames(track: ArmTrack, opt: AnimationOptions = AnimationOptions()
         scene = _Scene(path, track.joint_names, opt)
         try:
             # tool-tip path at the frame samples and halfway between (smooth enough to trace)
-            fine = frame_indices(track.t, 4 * opt.fps)
+            fine = frame_indices(track.t, 4 * rate)
             tips = scene.project(link_positions(chain, track.q[fine], [tip_link])[:, 0])
             frames = []
             e = track.q_d - track.q
@@ -227,7 +243,9 @@ def render_frames(track: ArmTrack, opt: AnimationOptions = AnimationOptions()
                 err = ', '.join('  -  ' if not np.isfinite(x) else f'{x * 1e3:+6.1f}'
                                 for x in e[k])
                 draw.rectangle([0, 0, opt.width, 30], fill=(255, 255, 255))
-                draw.text((6, 3), f'{track.name}   t = {track.t[k]:6.2f} s', fill=(0, 0, 0))
+                lapse = f'   (x{speed:.3g})' if speed > 1.0 + 1e-9 else ''
+                draw.text((6, 3), f'{track.name}   t = {track.t[k]:6.2f} s{lapse}',
+                          fill=(0, 0, 0))
                 draw.text((6, 16), f'e = q_d - q = [{err}] mrad', fill=(0, 0, 0))
                 draw.text((opt.width - 138, opt.height - 14), 'blue ghost: reference',
                           fill=(40, 80, 160))

@@ -24,6 +24,10 @@ repetition (one module each in this package):
 7. metrics (:func:`tsmc_ros.tools.metrics_cli.compute_and_write`, tables only) on the bag of 4
    (``metrics``).
 8. peak resident memory of every process (``wait4`` rusage of each child; ``memory``).
+9. the work done once per run at its end or offline, against the run length: the loss report,
+   the recorder's close and ``tsmc metrics`` at 25 s, 250 s (2500 s: the loss report; the
+   rest with ``--closecost-long``) of 1 kHz data, and their ratios at 10x the length
+   (``closecost``).
 
 Items with their own arguments and their own section of the report: ``tsmc bench fastrun``
 (index-only runs, ``fastrun``) and ``tsmc bench campaign`` (the campaign engine, ``campaign``).
@@ -48,7 +52,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable
 
-from tsmc_ros.tools.bench import bare_loop, compute, driver, inprocess, metrics, pingpong
+from tsmc_ros.tools.bench import (bare_loop, closecost, compute, driver, inprocess, metrics,
+                                  pingpong)
 from tsmc_ros.tools.bench.common import BenchConfig, BenchError
 from tsmc_ros.tools.bench.report import DEFAULT_OUT, check_out, keep_sections, render
 from tsmc_ros.tools.bench.stats import cpu_times, machine, steal_share
@@ -63,7 +68,7 @@ ROLES: dict[str, Callable[[Path, list[str]], int]] = {
     'pong': pingpong.role_pong, 'ping': pingpong.role_ping, 'driver': driver.role_driver,
     'composed': driver.role_composed, 'bare': bare_loop.role_bare,
     'inprocess': inprocess.role_inprocess, 'compute': compute.role_compute,
-    'metrics': metrics.role_metrics,
+    'metrics': metrics.role_metrics, 'closecost': closecost.role_closecost,
 }
 
 
@@ -79,6 +84,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                     help='ROS_DOMAIN_ID of every child (default: $ROS_DOMAIN_ID, else 101)')
     ap.add_argument('--lockstep-duration', type=float, default=None, help='sim s, items 1-3')
     ap.add_argument('--realtime-duration', type=float, default=None, help='s, items 4, 5, 7')
+    ap.add_argument('--closecost-long', action='store_true',
+                    help='item 9 also records a 2500 s bag and reads it with tsmc metrics '
+                         '(per repetition: ~5 min, 0.9 GB of disk, ~11 GB of memory)')
     ap.add_argument('--role', help=argparse.SUPPRESS)
     ap.add_argument('--result', type=Path, help=argparse.SUPPRESS)
     ap.add_argument('rest', nargs='*', help=argparse.SUPPRESS)
@@ -121,6 +129,8 @@ def main(argv: list[str] | None = None) -> int:
         over['lockstep_duration'] = args.lockstep_duration
     if args.realtime_duration is not None:
         over['realtime_duration'] = over['bare_duration'] = args.realtime_duration
+    if args.closecost_long:
+        over['closecost_long'] = True
     if over:
         cfg = BenchConfig(**{**cfg.__dict__, **over})
     domain = args.domain_id if args.domain_id is not None else \

@@ -125,7 +125,17 @@ def render(rows: list[Row], cfg: BenchConfig, m0: dict[str, Any], m1: dict[str, 
               '`ArmPlant.step` timed with perf_counter_ns inside a closed in-process loop.',
               '- metrics: `compute_and_write` (tables, no figures) on the realtime bag; '
               'messages/s counts the JointState messages it decodes (5 of the 10 topics).',
-              '- peak RSS: ru_maxrss of each child process (wait4).', '']
+              '- peak RSS: ru_maxrss of each child process (wait4).',
+              '- close cost (9): the work done once per run at its end or offline, timed at '
+              '25 s, 250 s and 2500 s of 1 kHz data in one child process: the loss report '
+              '(`LossLedger.report` on a ledger fed per message through its public calls), '
+              'the recorder\'s close (the real `Recorder.close` without rclpy\'s Node, on a '
+              'BagWriter holding every message of the package\'s topics and /tf, as the '
+              'recorder writes them) and `tsmc metrics` (`compute_and_write`, tables) on that '
+              'bag once closed; the 2500 s bag only with `--closecost-long`; `--quick` measures '
+              'the loss report at 25 and 250 s and the rest at 25 s. Each ratio row divides a '
+              'piece\'s time by its time at a tenth of the length: linear work gives ~10 (less '
+              'where a fixed cost shows), quadratic ~100.', '']
     lines += limits(rows, busy)
     return '\n'.join(lines) + '\n'
 
@@ -153,7 +163,19 @@ FIXES = [
     'machine).',
     '- realtime: a `sched_priority` parameter (SCHED_FIFO) for driver and controller; the '
     'deadline-miss rate above the bare loop went 42 pp -> 8.0-10.8 pp (normal scheduling, from '
-    'the cheaper loop) and 1.4-5.2 pp with SCHED_FIFO (single repetitions 0.56-6.1 pp).', '']
+    'the cheaper loop) and 1.4-5.2 pp with SCHED_FIFO (single repetitions 0.56-6.1 pp).',
+    '- close and offline cost (item 9; synthetic runs of 25, 250 and 2500 s at 1 kHz, old and new '
+    'code back to back): the recorder\'s close took `max` of a set for every sample '
+    '(`LossLedger.missing_by_stamps`: quadratic, 8-24 s for the 25 s demo run, whose runner '
+    'killed the recorder; ~15 min for 250 s by extrapolation); it now works on the stamp bitmaps '
+    'as numpy masks, same results: 0.001 s, 0.01 s, 0.04 s. `tsmc metrics` made one memoryview '
+    'slice per message to gather the records and compared their fixed bytes by column fancy '
+    'indexing, both growing faster than the run (195 s of CPU in the gather at 2500 s); now a '
+    'sliding-window view and a blockwise XOR: 0.8 -> 0.4 s, 12 -> 6.3 s, 360 -> 105 s (the rest is '
+    'linear: decompression and the scan of every record). The arm GIF had a frame per 1/8 s of '
+    'sim time, each redrawing the whole tool-tip trail (250 s: 2001 frames, 84 s; 2500 s would be '
+    '20001 frames, ~6 GB of them in memory); it now has at most 400 frames, a time-lapse beyond '
+    '50 s: 250 s in 16 s.', '']
 
 
 def limits(rows: list[Row], busy: float) -> list[str]:
@@ -224,6 +246,12 @@ def limits(rows: list[Row], busy: float) -> list[str]:
     if missed('metrics: JointState messages decoded per second'):
         out.append('- (7) metrics: chunk scanning is a Python loop over every record (all topics '
                    'of the bag); decoding is column-wise numpy.')
+    close_missed = [r.name for r in rows if r.item == '9' and r.verdict() == '**not met**']
+    if close_missed:
+        out.append('- (9) ' + '; '.join(close_missed) + ': that piece grows faster than the run '
+                   'it reads, so a long run takes disproportionally long to close or to '
+                   'analyse; profile it at the two lengths (cProfile, own time per function) '
+                   'and look for per-element work inside a loop over the elements.')
     if len(out) == 2:
         out.append('- none: every target was met in this run.')
     out.append('')

@@ -1,4 +1,4 @@
-"""The main table of ``tsmc bench``: items 1-8, each repeated ``--repeat`` times in one fixed
+"""The main table of ``tsmc bench``: items 1-9, each repeated ``--repeat`` times in one fixed
 order, every measured item next to its ceiling in the same repetition.
 
 Each item's module measures it (parent side and the role its child runs) and turns the
@@ -10,13 +10,15 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
-from tsmc_ros.tools.bench import (bare_loop, composed, compute, inprocess, lockstep, memory,
-                                  metrics, pingpong, realtime, recorder)
+from tsmc_ros.tools.bench import (bare_loop, closecost, composed, compute, inprocess, lockstep,
+                                  memory, metrics, pingpong, realtime, recorder)
 from tsmc_ros.tools.bench.common import BenchConfig, Runner
 from tsmc_ros.tools.bench.stats import Rep, Row
 
-# modules whose rows make the table, in table order (item 8, memory, comes from the runner)
+# modules whose rows make the table, in table order (item 8, memory, comes from the runner;
+# item 9 follows it)
 ROW_ITEMS = (lockstep, composed, inprocess, realtime, recorder, compute, metrics)
+AFTER_MEMORY = (closecost,)
 
 
 class Bench:
@@ -61,9 +63,13 @@ class Bench:
             rep['realtime_fifo'] = realtime.measure(rn, r, p)
             self.log('  metrics on the realtime bag')
             rep['metrics'] = metrics.measure(rn, r, rep['realtime']['bag'])
+            self.log('  close and offline cost against the run length (recorder close, '
+                     'tsmc metrics)')
+            rep['closecost'] = closecost.measure(rn, r)
             self.log(f'  repetition {r + 1} took {time.monotonic() - t0:.0f} s')
             self.reps.append(rep)
 
     def rows(self) -> list[Row]:
         out = [row for item in ROW_ITEMS for row in item.rows(self.reps, self.cfg)]
-        return out + memory.rows(self.mem)
+        return out + memory.rows(self.mem) + [row for item in AFTER_MEMORY
+                                              for row in item.rows(self.reps, self.cfg)]
