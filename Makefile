@@ -10,7 +10,9 @@ export ROS_DOMAIN_ID ?= 42
 export MPLBACKEND := Agg
 OUT ?= results
 # The suite waits on DDS discovery and exit flushes far more than it computes: two workers
-# (pytest-xdist, each on its own DDS domains) halve its wall time on two cores.
+# (pytest-xdist, each on its own DDS domains) cut its wall time on two cores (three were slower:
+# lockstep runs compute). The tests that
+# time a 1 kHz loop against the wall clock (marker `realtime`) then run alone.
 TEST_WORKERS ?= 2
 
 .PHONY: demo test venv clean
@@ -27,7 +29,8 @@ demo: $(STAMP)
 	$(VENV)/bin/tsmc experiment --out $(OUT)
 
 test: $(STAMP)
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --durations=30 test
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --durations=30 -m 'not realtime' test
+	$(PY) -m pytest -q -m realtime test
 
 clean:
 	rm -rf $(VENV) build install log results

@@ -36,6 +36,12 @@ def _next_domain() -> int:
 os.environ['ROS_DOMAIN_ID'] = str(_next_domain())
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        'markers', 'realtime: asserts wall-clock timing of a 1 kHz loop (watchdog, stale '
+        'detection, deadlines); `make test` runs these alone, after the parallel part')
+
+
 @pytest.fixture
 def domain_id() -> int:
     """A DDS domain id of this test alone."""

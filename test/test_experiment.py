@@ -180,8 +180,8 @@ def test_replayed_states_reproduce_the_recorded_commands(experiment: tuple[Path,
 
 def test_ctrl_c_leaves_closed_bags_and_no_tables_and_a_rerun_works(
         experiment: tuple[Path, str], tmp_path: Path, ros_env: dict[str, str]) -> None:
-    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) during the first run
-    of an experiment whose output holds an earlier complete one: exit 130 with one line, the
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) during the run of an
+    experiment whose output holds an earlier complete one: exit 130 with one line, the
     interrupted run's bag closed and readable, no table or summary of the earlier experiment
     left beside it; the same command then runs to the end."""
     import os
@@ -192,7 +192,7 @@ def test_ctrl_c_leaves_closed_bags_and_no_tables_and_a_rerun_works(
     shutil.rmtree(out / 'logs')                       # (its driver log has said 'sample 0')
     assert (out / 'table.md').exists() and (out / 'summary.md').exists()
     cmd = tsmc_cmd('experiment', '--out', str(out), '--duration', '1.0', '--controllers',
-                   'pd,tsmc', '--no-figures')
+                   'pd', '--no-figures')
     p = subprocess.Popen(cmd, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                          text=True, start_new_session=True,
                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))

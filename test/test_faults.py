@@ -164,6 +164,7 @@ def pd_loop(tmp_path: Path, env: dict[str, str], ctx: Any, duration: float, wd: 
         lis.close()
 
 
+@pytest.mark.realtime
 def test_controller_sigkill_driver_watchdog_zeroes_current(tmp_path: Path, ros_env: dict[str, str],
                                                            ros_context: Any) -> None:
     wd = 0.005
@@ -228,6 +229,7 @@ def _applied_is_commanded(lis: Listener, hold: int, limit: float = 5.0) -> dict[
             for s, cur in lis.gt.items()}
 
 
+@pytest.mark.realtime
 def test_watchdog_zeroes_then_recovers_after_a_paused_controller(
         tmp_path: Path, ros_env: dict[str, str], ros_context: Any) -> None:
     """Realtime driver, watchdog 5 ms; the controller is paused (SIGSTOP) for 0.3 s and resumed
@@ -272,6 +274,7 @@ def test_watchdog_zeroes_then_recovers_after_a_paused_controller(
     assert int(d['watchdog_trips']) >= 1, d
 
 
+@pytest.mark.realtime
 def test_driver_sigkill_controller_goes_stale_and_recovers(tmp_path: Path,
                                                           ros_env: dict[str, str],
                                                           ros_context: Any) -> None:
@@ -462,6 +465,7 @@ def test_same_seed_lockstep_reruns_give_identical_bags(tmp_path: Path,
     figure('rerun_identical_messages', sum(len(v) for v in a.values()))
 
 
+@pytest.mark.realtime
 def test_controller_waits_for_a_paused_subscriber_on_exit(tmp_path: Path,
                                                          ros_env: dict[str, str],
                                                          ros_context: Any) -> None:

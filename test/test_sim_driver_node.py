@@ -246,6 +246,7 @@ def test_bad_commands_are_rejected_and_counted(ros_context: Any, ros_env: dict[s
         assert np.array_equal(got[k], expected[k]), k
 
 
+@pytest.mark.realtime
 def test_realtime_counts_misses_and_holds(ros_context: Any, ros_env: dict[str, str]) -> None:
     K = 500
     skipped = {k for k in range(K) if k % 25 == 10}
@@ -327,6 +328,7 @@ def test_pause_reset_and_sigint(ros_context: Any, ros_env: dict[str, str]) -> No
     assert "'resets': 1" in out
 
 
+@pytest.mark.realtime
 def test_realtime_without_controller_and_sigterm(ros_context: Any, ros_env: dict[str, str]) -> None:
     c = Controller(ros_context, lambda k: [])
     proc = driver(ros_env, 'mode:=realtime', 'wait_for_subscribers:=0', 'publish_velocity:=true',

@@ -389,10 +389,12 @@ class ControllerNode(LifecycleNode):
             self._cached = None
             return
         cmd = self._enc_cmd.encode(s_ns, (), (), u.tolist())
+        # compute time: sample in -> command handed to the middleware (taken before publish: a
+        # stall after it would count time in which the subscriber already has the command)
+        t_cmd = time.perf_counter_ns()
         self.cmd_pub.publish(cmd)
         self._cached = cmd
         self._counters['samples_answered'] += 1
-        t_cmd = time.perf_counter_ns()
         full = self._enc_full.encode
         self.ref_pub.publish(full(s_ns, sp.q_d.tolist(), sp.q_d_dot.tolist(),
                                   sp.q_d_ddot.tolist()))
