@@ -9,10 +9,10 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= 42
 export MPLBACKEND := Agg
 OUT ?= results
-# The suite waits on DDS discovery and exit flushes far more than it computes: two workers
+# The suite waits on DDS discovery and exit flushes more than it computes: two workers
 # (pytest-xdist, each on its own DDS domains) cut its wall time on two cores (three were slower:
-# lockstep runs compute). The tests that
-# time a 1 kHz loop against the wall clock (marker `realtime`) then run alone.
+# the lockstep runs compute). The tests that time a 1 kHz loop against the wall clock (marker
+# `realtime`) then run alone.
 TEST_WORKERS ?= 2
 
 .PHONY: demo test venv clean
