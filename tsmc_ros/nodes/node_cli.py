@@ -6,11 +6,15 @@ Not part of the pure core (imports rclpy).
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
+import re
 import signal
 import sys
 import time
 from collections.abc import Callable, Iterable
+from importlib import import_module
+from pathlib import Path
 from types import FrameType
 from typing import Any
 
@@ -18,6 +22,8 @@ import rclpy
 from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
+
+from tsmc_ros.errors import BagError
 
 
 def parse_node_args(parser: argparse.ArgumentParser, prog: str,
@@ -169,3 +175,52 @@ def wait_matched_subscribers(node: Any, executor: Any, publishers: Iterable[Any]
                 + '; starting anyway, those readers may miss the first samples')
             return [t for t, _, _ in short]
         executor.spin_once(timeout_sec=0.01)
+
+
+# -- message classes of type names (replay publishes, the recorder subscribes by name) ------
+
+#: A ROS 2 interface type name as bags store it: ``package/msg/Name`` (``srv``/``action`` for
+#: the topics of services and actions; ``package/Name`` read as ``package/msg/Name``, as the
+#: bag writer does).
+_TYPE_NAME = re.compile(r'([A-Za-z][A-Za-z0-9_]*)/(?:(msg|srv|action)/)?([A-Za-z][A-Za-z0-9_]*)')
+
+
+class Unpublishable(Exception):
+    """A well-formed message type that cannot be published here (its package is missing)."""
+
+
+def message_class(msgtype: str, topic: str = '') -> type:
+    """The generated Python class of ``package/msg/Name``, with its type support loaded: what an
+    rclpy publisher of serialized bytes needs.
+
+    BagError (bad input) if ``msgtype`` is not a ROS 2 type name; :class:`Unpublishable`, saying
+    why, if it is one but does not load here (e.g. ``tf2_msgs``, which has no PyPI wheel).
+    Only a package with a ``msg`` (``srv``, ``action``) subpackage is imported.
+    """
+    m = _TYPE_NAME.fullmatch(msgtype)
+    if m is None:
+        raise BagError(f'topic {topic} has the message type {msgtype!r}, not a ROS 2 type name '
+                       f'package/msg/Name: a broken bag (leave the topic out with --topics)')
+    pkg, ns, name = m.group(1), m.group(2) or 'msg', m.group(3)
+    try:
+        spec = importlib.util.find_spec(pkg)
+    except (ImportError, ValueError):
+        spec = None
+    if spec is None:
+        raise Unpublishable(f'message package {pkg} is not installed')
+    if not any((Path(d) / ns / '__init__.py').is_file()
+               for d in (spec.submodule_search_locations or [])):
+        raise Unpublishable(f'{pkg} is not a message package with {ns} types')
+    try:
+        cls = getattr(import_module(f'{pkg}.{ns}'), name, None)
+    except Exception as exc:  # noqa: BLE001  (a broken install: whatever its import raises)
+        raise Unpublishable(f'{pkg}.{ns} does not import: {type(exc).__name__}: {exc}') from exc
+    if not isinstance(cls, type):
+        raise Unpublishable(f'message package {pkg} has no {ns} type {name} (another version?)')
+    try:
+        from rclpy.type_support import check_is_valid_msg_type
+        check_is_valid_msg_type(cls)
+    except Exception as exc:  # noqa: BLE001
+        raise Unpublishable(f'{msgtype} is no message type rclpy can publish here: '
+                            f'{type(exc).__name__}: {exc}') from exc
+    return cls

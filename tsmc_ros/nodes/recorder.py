@@ -38,7 +38,6 @@ import json
 import sys
 import time
 from datetime import datetime
-from importlib import import_module
 from pathlib import Path
 from typing import Any
 
@@ -61,7 +60,7 @@ from tsmc_ros.io.bag import BagWriter, QosProfile, WriterOptions, header_stamp_n
 from tsmc_ros.errors import TsmcError
 from tsmc_ros.io.loss import (CONTROLLER_STATE_TOPICS, SAMPLE_TOPICS, LossLedger, Stream,
                            summary_text)
-from tsmc_ros.nodes.node_cli import StopFlag, parse_node_args
+from tsmc_ros.nodes.node_cli import StopFlag, message_class, parse_node_args
 from tsmc_ros.io.tf import ArmTf, JointStatesToTf
 
 READY_TEXT = 'tsmc_recorder: ready, recording {n} topics to {path}'
@@ -109,12 +108,6 @@ def qos_of(p: QoSProfile) -> QosProfile:
                       _dur(p.deadline), _dur(p.lifespan),
                       _ENUM[LivelinessPolicy].get(p.liveliness, 'unknown'),
                       _dur(p.liveliness_lease_duration), bool(p.avoid_ros_namespace_conventions))
-
-
-def msg_class(msgtype: str) -> type:
-    """``pkg/msg/Type`` -> the generated Python class."""
-    pkg, ns, name = msgtype.split('/')
-    return getattr(import_module(f'{pkg}.{ns}'), name)
 
 
 def _param_value(v: Any) -> Any:
@@ -206,7 +199,7 @@ class Recorder(Node):
             qos = self._subscription_qos(t)
             cb = self._make_cb(t)
             ev = SubscriptionEventCallbacks(message_lost=self._lost_cb(t))
-            self.subs.append(self.create_subscription(msg_class(ty), t, cb, qos, raw=True,
+            self.subs.append(self.create_subscription(message_class(ty, t), t, cb, qos, raw=True,
                                                       event_callbacks=ev))
         # Publishers present now have an unrecorded past; one appearing later must be recorded
         # from its first message (its head counts as loss otherwise).

@@ -20,11 +20,8 @@ subscribers acknowledged them (bounded wait, also on SIGINT/SIGTERM, which exit 
 from __future__ import annotations
 
 import argparse
-import importlib.util
-import re
 import sys
 import time
-from importlib import import_module
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +33,8 @@ from rclpy.signals import SignalHandlerOptions
 from tsmc_ros import topics
 from tsmc_ros.io.bag import BagInfo, RawMessage, header_stamp_ns, iter_raw, read_info
 from tsmc_ros.errors import BagError, TsmcError
-from tsmc_ros.nodes.node_cli import StopFlag, flush_publishers, parse_node_args, teardown
+from tsmc_ros.nodes.node_cli import (StopFlag, Unpublishable, flush_publishers,
+                                    message_class, parse_node_args, teardown)
 
 # types whose CDR starts with a stamp (Header or builtin_interfaces/Time)
 _STAMPED = {'sensor_msgs/msg/JointState', 'trajectory_msgs/msg/JointTrajectory',
@@ -46,11 +44,6 @@ _STAMPED = {'sensor_msgs/msg/JointState', 'trajectory_msgs/msg/JointTrajectory',
 #: used for header timing (e.g. /diagnostics, stamped in wall time, in a lockstep bag whose
 #: samples carry sim time from 0: 56 years apart).
 CLOCK_TOLERANCE_NS = 86_400 * 10**9
-
-#: A ROS 2 interface type name as bags store it: ``package/msg/Name`` (``srv``/``action`` for
-#: the topics of services and actions; ``package/Name`` read as ``package/msg/Name``, as the
-#: bag writer does).
-_TYPE_NAME = re.compile(r'([A-Za-z][A-Za-z0-9_]*)/(?:(msg|srv|action)/)?([A-Za-z][A-Za-z0-9_]*)')
 
 
 def _usable_stamp(m: RawMessage) -> int | None:
@@ -96,47 +89,6 @@ def schedule(msgs: list[RawMessage], timing: str) -> list[int]:
         last_log = m.log_time
     first = next(k for k in keys if k is not None)
     return [first if k is None else k for k in keys]
-
-
-class Unpublishable(Exception):
-    """A well-formed message type that cannot be published here (its package is missing)."""
-
-
-def message_class(msgtype: str, topic: str = '') -> type:
-    """The generated Python class of ``package/msg/Name``, with its type support loaded: what an
-    rclpy publisher of serialized bytes needs.
-
-    BagError (bad input) if ``msgtype`` is not a ROS 2 type name; :class:`Unpublishable`, saying
-    why, if it is one but does not load here (e.g. ``tf2_msgs``, which has no PyPI wheel).
-    Only a package with a ``msg`` (``srv``, ``action``) subpackage is imported.
-    """
-    m = _TYPE_NAME.fullmatch(msgtype)
-    if m is None:
-        raise BagError(f'topic {topic} has the message type {msgtype!r}, not a ROS 2 type name '
-                       f'package/msg/Name: a broken bag (leave the topic out with --topics)')
-    pkg, ns, name = m.group(1), m.group(2) or 'msg', m.group(3)
-    try:
-        spec = importlib.util.find_spec(pkg)
-    except (ImportError, ValueError):
-        spec = None
-    if spec is None:
-        raise Unpublishable(f'message package {pkg} is not installed')
-    if not any((Path(d) / ns / '__init__.py').is_file()
-               for d in (spec.submodule_search_locations or [])):
-        raise Unpublishable(f'{pkg} is not a message package with {ns} types')
-    try:
-        cls = getattr(import_module(f'{pkg}.{ns}'), name, None)
-    except Exception as exc:  # noqa: BLE001  (a broken install: whatever its import raises)
-        raise Unpublishable(f'{pkg}.{ns} does not import: {type(exc).__name__}: {exc}') from exc
-    if not isinstance(cls, type):
-        raise Unpublishable(f'message package {pkg} has no {ns} type {name} (another version?)')
-    try:
-        from rclpy.type_support import check_is_valid_msg_type
-        check_is_valid_msg_type(cls)
-    except Exception as exc:  # noqa: BLE001
-        raise Unpublishable(f'{msgtype} is no message type rclpy can publish here: '
-                            f'{type(exc).__name__}: {exc}') from exc
-    return cls
 
 
 def publishable(info: BagInfo, selected: list[str]) -> tuple[dict[str, type], list[str]]:
