@@ -50,6 +50,7 @@ setup(
         'setuptools',
         'numpy>=1.24',
         'scipy>=1.10',
+        'numba>=0.59',                  # the batched backend's compiled kernels (campaigns)
         'PyYAML>=6',
         'pybullet>=3.2.5',
         'mcap>=1.1',

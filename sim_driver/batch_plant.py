@@ -1,5 +1,7 @@
 """B simulated arms advanced together in arrays: the model of :class:`sim_driver.plant.ArmPlant`
-for batches of index-only runs (pure: numpy, no PyBullet, no rclpy).
+for batches of index-only runs (pure: numpy and Numba, no PyBullet, no rclpy). A period of every
+run is one compiled call (:func:`sim_driver.batch_kernels.advance`); this class holds the state,
+the per-run tables and the random streams, and turns a stopped run into its error.
 
 The same model, step for step (docs/MODEL.md §2-3): current clamp and first-order current lag,
 per substep the linearly implicit actuator solve (M + diag(G^2 Jm + dt dF/dq_dot)) q_ddot =
@@ -10,9 +12,11 @@ resolutions after optional noise. Each run's random streams are seeded as ArmPla
 same order, in blocks: a block of draws is the same numbers as the draws one at a time.
 
 Two things differ from ArmPlant, both by floating-point rounding only: M(q) and h(q, q_dot) come
-from :mod:`sim_driver.rigid_body` (equal to PyBullet's within ~1e-14), and the integrator takes
+from the recursions of :mod:`sim_driver.rigid_body` (equal to PyBullet's within ~1e-14; compiled
+in :mod:`sim_driver.batch_kernels`, bit for bit the numpy reference), and the integrator takes
 q_ddot as solved, where PyBullet re-derives it from the torque. A position within ~1e-13 rad of
-an encoder count boundary can therefore read one count apart.
+an encoder count boundary can therefore read one count apart. For n != 3 the solve is Gaussian
+elimination with partial pivoting where ArmPlant calls LAPACK: again rounding only.
 
 The runs share the arm's structure (URDF, joint names, rate, physics step, payload link, gravity)
 and may differ in every other plant parameter. A run that diverges (non-finite state) or gets a
@@ -30,9 +34,9 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from sim_driver.plant import PlantParams, cofactor_solve3
-from sim_driver.rigid_body import (BatchInertia, RigidBodyChain, mass_matrix_and_bias,
-                                   stack_inertia)
+from sim_driver.plant import PlantParams
+from sim_driver.rigid_body import BatchInertia, RigidBodyChain, stack_inertia
+from sim_driver.batch_kernels import BAD_COMMAND, KernelChain, advance, quantize
 from tsmc_ros.errors import ParameterError, PlantDivergedError, TsmcError
 from tsmc_ros.io.arm import _urdf_limits      # the URDF's joint limits, as load_arm reads them
 
@@ -115,9 +119,15 @@ class BatchPlant:
         self._noisy = np.flatnonzero([t == 'noise' for t in self._dtype])
         self._any_dist = any(t != 'none' for t in self._dtype)
         self._enc = np.flatnonzero([p.encoder_noise > 0.0 for p in params])
-        self._enc_sd = np.array([params[i].encoder_noise for i in self._enc])[:, None]
+        self._enc_sd = np.array([params[i].encoder_noise for i in self._enc], dtype=float)
+        self._enc_row = np.full(self.B, -1, dtype=np.int64)    # run -> its row of draws
+        self._enc_row[self._enc] = np.arange(len(self._enc))
+        self._no_draws = np.zeros((1, p0.n))
         # rigid body: one chain structure, each run's payload in its inertial parameters
         self._chain, self._inertia = _payload_chains(p0, [p.payload_mass for p in params])
+        self._kernel = KernelChain(self._chain, self._inertia)
+        self._snap = np.zeros((self.B, 6, self.n))     # a stopping run's last substep
+        self._no_dist = np.zeros((1, 1, self.n))
         lim = _urdf_limits(p0.urdf_path, list(p0.joint_names))
         self._lower = np.array([x.lower for x in lim])
         self._upper = np.array([x.upper for x in lim])
@@ -140,7 +150,8 @@ class BatchPlant:
                    for seed in self.seeds]
         self._enc_stream = _Stream([streams[i][0] for i in self._enc], n)
         self._dist_stream = _Stream([streams[i][1] for i in self._noisy], n)
-        self._y = self._quantize(self.q)
+        self._y = np.empty((B, n))
+        self._quantize(np.ones(B, dtype=bool))
 
     @property
     def t(self) -> float:
@@ -150,12 +161,11 @@ class BatchPlant:
         """Encoder positions y_k (rad, (B, n)); a frozen run keeps its last reading."""
         return self._y.copy()
 
-    def _quantize(self, q: Arr) -> Arr:
-        if len(self._enc):
-            q = q.copy()
-            q[self._enc] = q[self._enc] + self._enc_stream.next() * self._enc_sd
-        with np.errstate(invalid='ignore', over='ignore'):
-            return np.rint(q / self._res) * self._res + 0.0
+    def _quantize(self, live: Arr) -> None:
+        """The live runs' encoder readings of their new q into ``_y`` (one draw per sample
+        for every run with encoder noise, live or not, as each run's own stream goes)."""
+        z = self._enc_stream.next() if len(self._enc) else self._no_draws
+        quantize(self.q, self._enc_row, z, self._enc_sd, self._res, live, self._y)
 
     def _fail(self, b: int, exc: Exception) -> None:
         self.failed[b] = True
@@ -167,68 +177,34 @@ class BatchPlant:
             self._step(u)
 
     def _step(self, u: Arr) -> None:
-        u = np.asarray(u, dtype=float)
+        u = np.ascontiguousarray(u, dtype=float)
         if u.shape != (self.B, self.n):
             raise ParameterError(f'BatchPlant.step: u of shape {u.shape}, expected '
                                  f'{(self.B, self.n)}')
-        live = ~self.failed
-        bad = live & ~np.isfinite(u).all(axis=1)
-        if bad.any():
-            for b in np.flatnonzero(bad):
-                self._fail(int(b), ParameterError(f'armature current command must be '
-                                                  f'{self.n} finite values, got {u[b]!r}'))
-            live &= ~bad
-        everyone = bool(live.all())           # the usual case: no masking on the way
-        if not everyone:
-            u = np.where(live[:, None], u, 0.0)
-        imax = self._imax
-        over, under = u > imax, u < -imax
-        clamped = over | under
-        if clamped.any():
-            self.saturation_count += clamped.sum(axis=1) * live
-            u = np.where(over, imax, np.where(under, -imax, u))
-        i_cmd = u
         noise = self._dist_stream.next() * self._amp[self._noisy] if len(self._noisy) else None
-        q, qd, i = self.q, self.q_dot, self.current
-        dt, t0 = self._dt, self.t
-        lo, hi = self._lower, self._upper
-        for s in range(self._m):
-            if self._lag.any():
-                lagged = i + self._alpha * (i_cmd - i)
-                i = lagged if self._lag.all() else np.where(self._lag[:, None], lagged, i_cmd)
+        dist = self._no_dist
+        if self._any_dist:
+            dist = np.stack([self._disturbance(self.t + s * self._dt, noise)
+                             for s in range(self._m)])
+        live = ~self.failed
+        code = np.zeros(self.B, dtype=np.int64)
+        fail_s = np.zeros(self.B, dtype=np.int64)
+        # clamp, lag, rigid body, friction, solve, Euler and the box test: compiled, per run
+        advance(self._kernel, self._g, self.q, self.q_dot, self.current, u, live, code, fail_s,
+                self._snap, self.saturation_count, self._imax, self._alpha[:, 0], self._lag,
+                self._GKt, self._Jr, self._Bv, self._Fp, self._Fn, self._Fp_vc, self._Fn_vc,
+                self._vc, dist, self._any_dist, self._dt, self._m, self._lower, self._upper,
+                self._unbounded)
+        for b in np.flatnonzero(code):
+            b = int(b)
+            if code[b] == BAD_COMMAND:
+                self._fail(b, ParameterError(f'armature current command must be {self.n} '
+                                             f'finite values, got {u[b]!r}'))
             else:
-                i = i_cmd
-            M, h = mass_matrix_and_bias(self._chain, q, qd, self._g, self._inertia)
-            pos = qd >= 0.0
-            Fc = np.where(pos, self._Fp, self._Fn)
-            Fc_vc = np.where(pos, self._Fp_vc, self._Fn_vc)
-            th = np.tanh(qd / self._vc)
-            d = self._Jr + dt * (self._Bv + Fc_vc * (1.0 - th * th))
-            b = self._GKt * i - (self._Bv * qd + Fc * th) - h
-            if self._any_dist:
-                b = b + self._disturbance(t0 + s * dt, noise)
-            qdd = _solve_shifted(M, d, b)
-            qd_new = qd + dt * qdd              # semi-implicit Euler, as PyBullet's integrator
-            q_new = q + dt * qd_new
-            # one test catches a non-finite state (NaN compares false) and a limit crossing
-            inside = ((q_new >= lo) & (q_new <= hi)).all(axis=1)
-            if self._unbounded:
-                inside &= np.isfinite(q_new).all(axis=1) & np.isfinite(qd_new).all(axis=1)
-            if not inside[live].all():
-                for r in np.flatnonzero(live & ~inside):
-                    self._fail(int(r), self._why(int(r), s, q[r], qd[r], i[r], qdd[r],
-                                                 q_new[r], qd_new[r]))
-                live &= inside
-                everyone = False
-            if not everyone:                    # stopped runs keep their last (finite) state
-                q_new = np.where(live[:, None], q_new, q)
-                qd_new = np.where(live[:, None], qd_new, qd)
-            q, qd = q_new, qd_new
-        self.q, self.q_dot = q, qd
-        self.current = i if everyone else np.where(live[:, None], i, self.current)
+                snap = self._snap[b]
+                self._fail(b, self._why(b, int(fail_s[b]), *snap))
         self.k += 1
-        y = self._quantize(q)
-        self._y = y if everyone else np.where(live[:, None], y, self._y)
+        self._quantize(live)
 
     def _why(self, r: int, s: int, q: Arr, qd: Arr, i: Arr, qdd: Arr, q_new: Arr,
              qd_new: Arr) -> Exception:
@@ -288,29 +264,3 @@ def _payload_chains(p0: PlantParams, masses: list[float]
         lin = i1 + (m - 1.0) * (i2 - i1)              # (..., B) by broadcasting the last axis
         parts.append(np.where(m > 0.0, lin, i0))
     return c0, BatchInertia(*parts)
-
-
-def _solve_shifted(M: Arr, d: Arr, b: Arr) -> Arr:
-    """x = (M + diag(d))^-1 b per run: M (B, n, n), d and b (B, n). n = 3 by the cofactors of
-    ArmPlant's solve, in the same order of operations; other n by LAPACK, with the runs whose
-    matrix is not finite solved as the identity (their result is discarded)."""
-    B, n = b.shape
-    if n == 3:
-        x1, x2, x3, det = cofactor_solve3(M.transpose(1, 2, 0), d.T, b.T)
-        with np.errstate(divide='ignore', invalid='ignore'):
-            x = np.stack([x1 / det, x2 / det, x3 / det], axis=1)
-        return np.where((det == 0.0)[:, None], np.nan, x)
-    A = M + d[:, :, None] * np.eye(n)
-    good = np.isfinite(A).all(axis=(1, 2)) & np.isfinite(b).all(axis=1)
-    A = np.where(good[:, None, None], A, np.eye(n))
-    try:
-        x = np.linalg.solve(A, np.where(good[:, None], b, 0.0)[:, :, None])[:, :, 0]
-    except np.linalg.LinAlgError:           # a singular run: one at a time, NaN for that one
-        x = np.full((B, n), np.nan)
-        for r in np.flatnonzero(good):
-            try:
-                x[r] = np.linalg.solve(A[r], b[r])
-            except np.linalg.LinAlgError:
-                pass
-        return x
-    return np.where(good[:, None], x, np.nan)

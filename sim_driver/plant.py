@@ -292,12 +292,12 @@ def _solve_shifted(M: Sequence[Sequence[float]], d: Sequence[float],
 
 def cofactor_solve3(M: Any, d: Any, b: Any) -> tuple[Any, Any, Any, Any]:
     """(M + diag(d)) x = b for n = 3 by cofactors: the numerators of x1, x2, x3 and the
-    determinant (x_i = numerator_i / det). Elementwise, so M (3 rows of 3), d and b (3 values
-    each) may hold Python floats (ArmPlant) or arrays over a batch of runs (BatchPlant): the same
-    operations in the same order."""
-    (a11, a12, a13), (a21, a22, a23), (a31, a32, a33) = M
-    a11, a22, a33 = a11 + d[0], a22 + d[1], a33 + d[2]
-    b1, b2, b3 = b
+    determinant (x_i = numerator_i / det). M indexes as M[r][c], d and b as d[r]: Python lists
+    (ArmPlant) or arrays, and plain indexing and arithmetic, so :mod:`sim_driver.batch_kernels`
+    compiles this same function for BatchPlant: the same operations in the same order."""
+    a11, a22, a33 = M[0][0] + d[0], M[1][1] + d[1], M[2][2] + d[2]
+    a12, a13, a21, a23, a31, a32 = M[0][1], M[0][2], M[1][0], M[1][2], M[2][0], M[2][1]
+    b1, b2, b3 = b[0], b[1], b[2]
     c11 = a22 * a33 - a23 * a32
     c12 = a23 * a31 - a21 * a33
     c13 = a21 * a32 - a22 * a31

@@ -40,6 +40,7 @@ class Py:
 PYPI: dict[str, Py] = {
     'numpy': Py('numpy', 'python3-numpy', 'numpy'),
     'scipy': Py('scipy', 'python3-scipy', 'scipy'),
+    'numba': Py('numba', 'python3-numba', 'numba'),
     'yaml': Py('PyYAML', 'python3-yaml', 'PyYAML'),
     'matplotlib': Py('matplotlib', 'python3-matplotlib', 'matplotlib'),
     'pybullet': Py('pybullet', 'python3-pybullet-pip', 'pybullet'),

@@ -538,3 +538,26 @@ def test_mass_matrix_and_bias_is_the_two_calls() -> None:
     M, h = mass_matrix_and_bias(chains[0], q, qd, 9.81, inertia)
     assert np.array_equal(M, mass_matrix(chains[0], q, inertia))
     assert np.array_equal(h, bias_forces(chains[0], q, qd, 9.81, inertia))
+
+
+@pytest.mark.parametrize('arm', list(ARMS))
+@pytest.mark.parametrize('per_run', [False, True])
+def test_compiled_terms_are_the_reference(arm: str, per_run: bool) -> None:
+    """The compiled recursions BatchPlant steps with (sim_driver.batch_kernels) give bit for bit
+    the numpy reference's M and h, with one chain for every run and with per-run payloads."""
+    from sim_driver.batch_kernels import KernelChain
+    from sim_driver.rigid_body import mass_matrix_and_bias, stack_inertia
+    q, qd = states(ARMS[arm], seed=31, count=50)
+    chain = RigidBodyChain.from_arm(ARMS[arm], payload_mass=PAYLOAD[arm])
+    inertia = None
+    if per_run:
+        masses = np.random.default_rng(32).uniform(0.0, 2.0, len(q))
+        inertia = stack_inertia([RigidBodyChain.from_arm(ARMS[arm], payload_mass=float(m))
+                                 for m in masses])
+    M0, h0 = mass_matrix_and_bias(chain, q, qd, 9.81, inertia)
+    M, h = np.full_like(M0, np.nan), np.full_like(h0, np.nan)
+    KernelChain(chain, inertia).terms(q, qd, 9.81, M, h)
+    assert np.array_equal(M, M0) and np.array_equal(h, h0)
+    if per_run:                       # the payloads reach the kernel: not all one chain's
+        M1, _ = mass_matrix_and_bias(chain, q, qd, 9.81)
+        assert not np.array_equal(M, M1)

@@ -57,15 +57,13 @@ def _history(out: Path) -> list[dict[str, str]]:
 @pytest.fixture(scope='module')
 def tuned(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp('tune') / 'a'
-    assert tune.main([TUNE_SPEC, '--out', str(out), *ARGS]) == 0
+    assert tune.main([TUNE_SPEC, '--out', str(out), *ARGS, '--runner', 'single']) == 0
     return out
 
 
-# The fixture runs tune's default --runner single; the rerun evaluates the same trials batched,
-# in the default chunks or in chunks of 3.
-@pytest.mark.parametrize('runner', [('--runner', 'batch'),
-                                    ('--runner', 'batch', '--batch-size', '3')],
-                         ids=['batch', 'batch3'])
+# The fixture runs the single-run path; the rerun evaluates the same trials on tune's default
+# --runner batch, in the default chunks or in chunks of 3.
+@pytest.mark.parametrize('runner', [(), ('--batch-size', '3')], ids=['batch', 'batch3'])
 def test_outputs_and_rerun_identical(tuned: Path, tmp_path: Path, runner: tuple[str, ...]
                                      ) -> None:
     best = json.loads((tuned / 'best.json').read_text())

@@ -8,9 +8,13 @@ row, what :meth:`tsmc_ros.core.controllers.ControlLoop.step` computes: velocity 
 derivative, then the law, then the weight update (explicit Euler, W_hat += T Gamma phi S^T).
 
 The per-run designs are parsed by :func:`make_control_loop` itself, so validation and defaults
-are those of the single-run code; only the stacking is here. Rows never mix: each numpy call is
-elementwise or a per-row product (np.matmul over stacked matrices), so a NaN in one run stays in
-that run.
+are those of the single-run code; only the stacking is here. The sample itself is one compiled
+call (:func:`_law`, Numba, ``cache=True``) that loops over the runs: in numpy it was ~40 array
+calls whatever B is, the fixed cost that made small batches slow. Rows never mix, so a NaN in one
+run stays in that run and a run's result does not depend on its batch. The single-run laws use
+BLAS for the network's products and ``math.hypot`` for ||S||; the loop here sums in its own
+order, so the two agree to rounding (~1e-16 relative per sample, test_batch_laws), not bit for
+bit.
 
 Units: q (rad), q_dot (rad/s), S (rad/s), u (A).
 """
@@ -21,6 +25,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from tsmc_ros.core.controllers import (PD, ControlLoop, ControlOutput, _NeuralSlidingMode,
@@ -135,7 +140,7 @@ class BatchControlLoop:
 
     Evolving state (everything else is the frozen :class:`BatchDesign`):
         W_hat: (B, l, n) weights (a view of the (B, n, l) row-major W_hat^T, so that per run
-            W_hat^T phi is the same BLAS gemv as the single-run network), zero initially;
+            W_hat^T phi reads each joint's weights contiguously), zero initially;
         q_prev, v: filter state (B, n), rad and rad/s.
     """
 
@@ -171,12 +176,23 @@ class BatchControlLoop:
         self.v = np.zeros((B, d.n))
         self._started = False
         self.samples = 0
-        if d.kind != 'pd':
-            self._Lp = d.Lambda * d.p if d.p is not None else None     # p Lambda, (B, n)
-            self._K2x2 = 2.0 * d.K2 if d.K2 is not None else None
-            self._pm1 = d.p - 1.0 if d.p is not None else None
-            a = 4 * d.n
-            self._z = np.ones((B, 2 * a + 1, 1))       # [x~, x~^2, 1] per run, column vectors
+        # the kernel's arguments: every law's, zeros where a law has none
+        zn, z1, zl = np.zeros((B, d.n)), np.zeros(B), np.zeros((B, d.l))
+
+        def row(x: Array | None, like: Array) -> Array:
+            return like if x is None else np.ascontiguousarray(
+                np.broadcast_to(x, like.shape) if x.ndim == like.ndim else x[:, 0], dtype=float)
+        self._kind = _KINDS[d.kind]
+        self._args = (
+            row(d.f_a, z1), row(d.f_b, z1), row(d.K, zn), row(d.r, z1), row(d.rho, z1),
+            row(d.Lambda, zn), row(d.p, z1), row(d.es, zn), row(d.K1, zn), row(d.K2, zn),
+            row(None if d.kind == 'pd' or d.p is None else d.Lambda * d.p, zn),
+            row(None if d.K2 is None else 2.0 * d.K2, zn),
+            row(None if d.p is None else d.p - 1.0, z1),
+            row(d.offset, np.zeros((B, 4 * d.n))), row(d.half_range, np.ones((B, 4 * d.n))),
+            row(d.M, np.zeros((B, d.l, 8 * d.n + 1))), row(d.alpha, z1), row(d.x_gain, zl),
+            row(d.Kp, zn), row(d.Kd, zn))
+        self._no_qdot = zn
 
     @property
     def n(self) -> int:
@@ -194,73 +210,124 @@ class BatchControlLoop:
         self._started = False
         self.samples = 0
 
-    def _velocity(self, q: Array) -> Array:
-        """Dirty derivative v_k = a v_{k-1} + b (q_k - q_{k-1}), a, b per run; v_0 = 0."""
-        if self._started:
-            self.v = self.design.f_a * self.v + self.design.f_b * (q - self.q_prev)
-        self._started = True
-        self.q_prev = q.copy()
-        return self.v.copy()
-
-    def _sliding(self, e: Array, e_dot: Array, vd: Array, ad: Array
-                 ) -> tuple[Array, Array, Array]:
-        """S, q_r_dot, q_r_ddot (B, n), branch by branch as the manifolds' sliding_floats."""
-        d = self.design
-        if d.kind == 'lsmc':
-            lam = d.Lambda * e
-            return e_dot + lam, vd + lam, ad + d.Lambda * e_dot
-        a = np.abs(e)
-        outer = a > d.es
-        # |e| clipped to es in the unused branch keeps |e|^(p-1) finite (es > 0): no warning.
-        ap1 = np.maximum(a, d.es) ** self._pm1
-        lam = np.where(outer, d.Lambda * ap1 * e, (d.K1 + d.K2 * a) * e)
-        dlam = np.where(outer, self._Lp * ap1, d.K1 + self._K2x2 * a)
-        return e_dot + lam, vd + lam, ad + dlam * e_dot
-
     def step(self, q: Array, ref: Any, q_dot: Array | None = None) -> ControlOutput:
         """One sample of every run: q (B, n) measured (rad); ``ref`` has q_d, q_d_dot, q_d_ddot
-        (B, n) (a Setpoint of (B, n) arrays, or a 3-tuple). ``q_dot`` None: filter velocity."""
+        ((B, n), or (n,) for every run: a Setpoint, or a 3-tuple). ``q_dot`` None: filter
+        velocity."""
         d, B, n = self.design, self.B, self.design.n
-        q = np.asarray(q, dtype=float)
+        q = np.ascontiguousarray(q, dtype=float)
         if q.shape != (B, n):
             raise ParameterError(f'batch step: q has shape {q.shape}, expected {(B, n)}')
-        q_d, q_d_dot, q_d_ddot = ((ref.q_d, ref.q_d_dot, ref.q_d_ddot)
-                                  if hasattr(ref, 'q_d') else ref)
-        v = self._velocity(q)
-        qv = v if q_dot is None else np.asarray(q_dot, dtype=float)
-        e = q_d - q
-        e_dot = q_d_dot - qv
-        if d.kind == 'pd':
-            fb = d.Kp * e + d.Kd * e_dot
-            z = np.zeros((B, n))
-            self.samples += 1
-            return ControlOutput(fb, e, e_dot, fb / d.Kd, z, fb, z.copy(), z.copy(), qv)
-        S, qr_dot, qr_ddot = self._sliding(e, e_dot, np.asarray(q_d_dot, float),
-                                           np.asarray(q_d_ddot, float))
-        # phi: x~ = (x - c) / h written into z = [x~, x~^2, 1]; exponents M z per run (gemv).
-        a = 4 * n
-        xs = self._z[:, :a, 0]
-        np.concatenate((q, qv, qr_dot, qr_ddot), axis=1, out=xs)
-        np.subtract(xs, d.offset, out=xs)            # c = 0 gives x exactly
-        np.divide(xs, d.half_range, out=xs)
-        np.multiply(xs, xs, out=self._z[:, a:2 * a, 0])
-        phi = np.exp(np.matmul(d.M, self._z))         # (B, l, 1)
-        nn = np.matmul(self._Wt, phi)[:, :, 0]        # W_hat^T phi, (B, n)
-        fb = d.K * np.copysign(np.abs(S) ** d.r, S)   # K sig(S)^r (r = 1: K S exactly)
-        # ||S||; the single run's math.hypot may differ in the last bit (agreement is ~1e-16
-        # relative, not bit for bit; nor is the update below, see its comment).
-        norm = np.sqrt(np.sum(np.square(S), axis=1, keepdims=True))
-        pos = norm > 0.0                              # NaN norm -> robust 0, as the single run
-        robust = np.where(pos, d.rho * S / np.where(pos, norm, 1.0), 0.0)
-        u = nn + fb + robust
-        # ||W_hat[:, i]|| before the update, as the single run reports it (einsum: 2x faster
-        # than a gemv with ones at B = 1000, and W_hat is not bit for bit anyway).
-        w_norm = np.sqrt(np.einsum('bil,bil->bi', self._Wt, self._Wt))
-        # W_hat += alpha (x_gain phi) S^T, in place (per run, as dger: (alpha S_j) x_i). OpenBLAS
-        # dger fuses the multiply-add (FMA) and numpy cannot, so W_hat agrees to ~1 ulp per step.
-        x = phi[:, :, 0] * d.x_gain
-        self._Wt += (d.alpha * S)[:, :, None] * x[:, None, :]
+        refs = ((ref.q_d, ref.q_d_dot, ref.q_d_ddot) if hasattr(ref, 'q_d') else ref)
+        q_d, q_d_dot, q_d_ddot = (_rows(x, B, n) for x in refs)
+        if not q_d.shape == q_d_dot.shape == q_d_ddot.shape:       # mixed: every run's row
+            q_d, q_d_dot, q_d_ddot = (np.ascontiguousarray(np.broadcast_to(x, (B, n)))
+                                      for x in (q_d, q_d_dot, q_d_ddot))
+        qv_in = self._no_qdot if q_dot is None else np.ascontiguousarray(q_dot, dtype=float)
+        out = np.empty((9, B, n))
+        phi = np.empty((B, d.l))
+        _law(self._kind, self._started, q, qv_in, q_dot is not None, q_d, q_d_dot, q_d_ddot,
+             self.v, self.q_prev, self._Wt, *self._args, out, phi)
+        self._started = True
         self.samples += 1
-        return ControlOutput(u, e, e_dot, S, nn, fb, robust, w_norm, qv, phi[:, :, 0])
+        u, e, e_dot, S, nn, fb, robust, w_norm, qv = out
+        return ControlOutput(u, e, e_dot, S, nn, fb, robust, w_norm, qv,
+                             phi if d.kind != 'pd' else np.zeros(0))
 
 
+_KINDS = {'pd': 0, 'lsmc': 1, 'tsmc': 2}
+
+
+def _rows(x: Any, B: int, n: int) -> Array:
+    """A reference quantity as (B, n) or, the same for every run, (1, n); ParameterError
+    otherwise."""
+    a = np.asarray(x, dtype=float)
+    if a.shape == (n,):
+        return a[None]
+    if a.shape != (B, n) and a.shape != (1, n):
+        raise ParameterError(f'batch step: a reference of shape {a.shape}, expected {(B, n)} '
+                             f'or {(n,)}')
+    return a
+
+
+@njit(cache=True)
+def _law(kind, started, q, qv_in, has_qdot, q_d, q_d_dot, q_d_ddot,  # type: ignore[no-untyped-def]
+         v, q_prev, Wt, f_a, f_b, K, r, rho, Lam, p, es, K1, K2, Lp, K2x2, pm1, offset,
+         half_range, Mexp, alpha, x_gain, Kp, Kd, out, phi):
+    """One sample of B runs of one law (kind 0 PD, 1 LSMC, 2 TSMC), run by run, each as
+    ControlLoop.step orders it: the dirty derivative, the sliding variable branch by branch as
+    the manifolds' sliding_floats, the network phi = exp(M [x~, x~^2, 1]) and W_hat^T phi, the
+    law, then W_hat += alpha (x_gain phi) S^T. out rows: u, e, e_dot, S, nn, feedback, robust,
+    ||W_hat[:, i]|| (before the update), q_dot used."""
+    B, n = q.shape
+    l = Wt.shape[2]  # noqa: E741
+    a4 = 4 * n
+    one_ref = q_d.shape[0] == 1
+    z = np.empty(2 * a4 + 1)
+    qr_dot, qr_ddot = np.empty(n), np.empty(n)
+    for b in range(B):
+        rb = 0 if one_ref else b
+        for j in range(n):                     # v_k = a v_{k-1} + b (q_k - q_{k-1}); v_0 = 0
+            if started:
+                v[b, j] = f_a[b] * v[b, j] + f_b[b] * (q[b, j] - q_prev[b, j])
+            q_prev[b, j] = q[b, j]
+            qv = qv_in[b, j] if has_qdot else v[b, j]
+            out[8, b, j] = qv
+            out[1, b, j] = q_d[rb, j] - q[b, j]
+            out[2, b, j] = q_d_dot[rb, j] - qv
+        e, e_dot = out[1, b], out[2, b]
+        if kind == 0:                          # PD: u = feedback = Kp e + Kd e_dot
+            for j in range(n):
+                fb = Kp[b, j] * e[j] + Kd[b, j] * e_dot[j]
+                out[0, b, j], out[5, b, j], out[3, b, j] = fb, fb, fb / Kd[b, j]
+                out[4, b, j], out[6, b, j], out[7, b, j] = 0.0, 0.0, 0.0
+            continue
+        S = out[3, b]
+        for j in range(n):
+            if kind == 1:                      # linear manifold
+                lam = Lam[b, j] * e[j]
+                S[j] = e_dot[j] + lam
+                qr_dot[j] = q_d_dot[rb, j] + lam
+                qr_ddot[j] = q_d_ddot[rb, j] + Lam[b, j] * e_dot[j]
+            else:                              # terminal manifold, its two branches
+                ae = abs(e[j])
+                ap1 = max(ae, es[b, j]) ** pm1[b]
+                if ae > es[b, j]:
+                    lam = Lam[b, j] * ap1 * e[j]
+                    dlam = Lp[b, j] * ap1
+                else:
+                    lam = (K1[b, j] + K2[b, j] * ae) * e[j]
+                    dlam = K1[b, j] + K2x2[b, j] * ae
+                S[j] = e_dot[j] + lam
+                qr_dot[j] = q_d_dot[rb, j] + lam
+                qr_ddot[j] = q_d_ddot[rb, j] + dlam * e_dot[j]
+        for j in range(n):                     # x~ = (x - c) / h, x = [q, q_dot, q_r_dot, q_r_ddot]
+            z[j] = (q[b, j] - offset[b, j]) / half_range[b, j]
+            z[n + j] = (out[8, b, j] - offset[b, n + j]) / half_range[b, n + j]
+            z[2 * n + j] = (qr_dot[j] - offset[b, 2 * n + j]) / half_range[b, 2 * n + j]
+            z[3 * n + j] = (qr_ddot[j] - offset[b, 3 * n + j]) / half_range[b, 3 * n + j]
+        for k in range(a4):
+            z[a4 + k] = z[k] * z[k]
+        z[2 * a4] = 1.0
+        for i in range(l):
+            acc = 0.0
+            for k in range(2 * a4 + 1):
+                acc += Mexp[b, i, k] * z[k]
+            phi[b, i] = np.exp(acc)
+        norm2 = 0.0
+        for j in range(n):
+            norm2 += S[j] * S[j]
+        norm = np.sqrt(norm2)
+        for j in range(n):
+            nn, w2 = 0.0, 0.0
+            for i in range(l):
+                nn += Wt[b, j, i] * phi[b, i]
+                w2 += Wt[b, j, i] * Wt[b, j, i]
+            fb = K[b, j] * np.copysign(abs(S[j]) ** r[b], S[j])     # K sig(S)^r
+            robust = rho[b] * S[j] / norm if norm > 0.0 else 0.0    # NaN norm: 0, as single
+            out[0, b, j] = (nn + fb) + robust
+            out[4, b, j], out[5, b, j], out[6, b, j], out[7, b, j] = nn, fb, robust, np.sqrt(w2)
+        for j in range(n):                     # W_hat += alpha (x_gain phi) S^T
+            g = alpha[b] * S[j]
+            for i in range(l):
+                Wt[b, j, i] += g * (phi[b, i] * x_gain[b, i])

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from sim_driver.plant import PlantParams
 from sim_driver.batch_plant import SHARED, JointLimitReached
@@ -115,25 +116,15 @@ def _batch(controller_type: str, duration: float, runs: Sequence[BatchRun],
     t = np.arange(steps, dtype=np.int64) * period_ns * 1e-9
     k_final = int(np.searchsorted(t, t[-1] - 2.0 - 1e-12, side='left'))
     e2_sum, u2_sum = np.zeros((B, n)), np.zeros((B, n))
-    e2_prev = u2_prev = None
+    e2_prev, u2_prev = np.zeros((B, n)), np.zeros((B, n))
     e_fin, u_max = np.zeros((B, n)), np.zeros((B, n))
-    shape = (B, n)
     for k in range(steps):
         y = plant.measure()
         sp = manager.sample(k * period_ns, y[0])     # the paper's: the same for every run
         assert sp is not None
-        ref = (np.broadcast_to(sp.q_d, shape), np.broadcast_to(sp.q_d_dot, shape),
-               np.broadcast_to(sp.q_d_ddot, shape))
-        o = loop.step(y, ref)
-        e2, u2 = o.e * o.e, o.u * o.u
-        if e2_prev is not None:
-            w = (t[k] - t[k - 1]) / 2.0
-            e2_sum += w * (e2 + e2_prev)
-            u2_sum += w * (u2 + u2_prev)
-        e2_prev, u2_prev = e2, u2
-        if k >= k_final:
-            np.maximum(e_fin, np.abs(o.e), out=e_fin)
-        np.maximum(u_max, np.abs(o.u), out=u_max)
+        o = loop.step(y, (sp.q_d, sp.q_d_dot, sp.q_d_ddot))
+        _accumulate(o.e, o.u, (t[k] - t[k - 1]) / 2.0 if k else 0.0, k > 0, k >= k_final,
+                    e2_sum, u2_sum, e2_prev, u2_prev, e_fin, u_max)
         if k < steps - 1:
             plant.step(o.u)
     tf = t[-1] - t[0]
@@ -148,3 +139,22 @@ def _batch(controller_type: str, duration: float, runs: Sequence[BatchRun],
             L2e=L2e[b].copy(), eF=e_fin[b].copy(), L2u=L2u[b].copy(), um=u_max[b].copy(),
             steps=steps, saturation_count=int(plant.saturation_count[b]), wall_time=0.0))
     return out
+
+
+@njit(cache=True)
+def _accumulate(e, u, w, trapezoid, final, e2_sum, u2_sum, e2_prev, u2_prev,  # type: ignore[no-untyped-def]
+                e_fin, u_max):
+    """One sample into the running indices, as metrics.indices orders them: the trapezoid
+    sums of e^2 and u^2 (weight w = (t_k - t_{k-1}) / 2, from the second sample on), max |e|
+    over the final window, max |u|."""
+    B, n = e.shape
+    for b in range(B):
+        for j in range(n):
+            e2, u2 = e[b, j] * e[b, j], u[b, j] * u[b, j]
+            if trapezoid:
+                e2_sum[b, j] += w * (e2 + e2_prev[b, j])
+                u2_sum[b, j] += w * (u2 + u2_prev[b, j])
+            e2_prev[b, j], u2_prev[b, j] = e2, u2
+            if final:
+                e_fin[b, j] = max(e_fin[b, j], abs(e[b, j]))
+            u_max[b, j] = max(u_max[b, j], abs(u[b, j]))

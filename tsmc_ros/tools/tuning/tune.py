@@ -14,9 +14,9 @@ Protocol (docs/TUNING.md):
   of its (sample, joint) pairs. Failed, not penalised: a made-up penalty value would show in the
   history as if it were a measured L2[e];
 * batches: each round asks ``tune.batch`` trials of every study, evaluates all their runs in one
-  engine map (``--runner single``, the default here: one task per run; ``--runner batch``:
-  chunks of runs simulated together, see :mod:`tsmc_ros.tools.campaign.runner`; the rows are
-  the same to a relative 1e-9), and tells the studies in trial order. Before each batch the
+  engine map (``--runner batch``, the default: chunks of runs simulated together, see
+  :mod:`tsmc_ros.tools.campaign.runner`; ``--runner single``: one PyBullet task per run; see
+  docs/CAMPAIGNS.md for how far their rows agree), and tells the studies in trial order. Before each batch the
   study gets a fresh TPE sampler seeded from (``tune.sampler_seed``, controller, trials before the batch), so a batch
   depends on the stored history alone: a rerun and a run resumed after a client died during an
   evaluation ask the same parameters as an uninterrupted run, whatever the engine and the
@@ -158,7 +158,7 @@ class _Study:
 
 
 def tune(spec: Spec, out: Path, *, engine: Any, storage: str | None = None,
-         quiet: bool = False, runner: str = 'single', batch_size: int | None = None
+         quiet: bool = False, runner: str = 'batch', batch_size: int | None = None
          ) -> dict[str, dict[str, Any]]:
     """Run (or continue) every controller's study to ``spec.trials`` on ``engine`` (an engine
     of :func:`tsmc_ros.tools.campaign.engine.open_engine`), the runs of each round through
@@ -304,7 +304,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     add_engine_options(ap)
     # single by default: a round holds only batch x plants runs per law (16 in tune.yaml), too
     # few for a batch to pay (measured: the shipped tuning was no faster batched)
-    add_runner_options(ap, default='single')
+    add_runner_options(ap)
     ap.add_argument('--storage', help='Optuna storage URL (default sqlite:///DIR/study.sqlite)')
     return ap.parse_args(argv)
 
