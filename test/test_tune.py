@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import signal
 import sqlite3
 import subprocess
@@ -353,7 +354,9 @@ def test_bad_tune_spec(tmp_path: Path, capsys: pytest.CaptureFixture[str], text:
 def test_bad_verdict_input(tuned: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / 'out'
     spec = tmp_path / 'v.yaml'
-    text = Path(VERDICT_SPEC).read_text().replace('seeds: 100', 'seeds: [5, 1002]')
+    text, count = re.subn(r'^seeds: \d+', 'seeds: [5, 1002]', Path(VERDICT_SPEC).read_text(),
+                          flags=re.M)
+    assert count == 1
     spec.write_text(text.replace('training_spec: tune.yaml', f'training_spec: {TUNE_SPEC}'))
     cases = [([str(spec), '--tuned', str(tuned)], 'held-out plants must be disjoint'),
              ([VERDICT_SPEC, '--tuned', str(tuned)], "no tuned design for controller 'lsmc'"),

@@ -1,6 +1,6 @@
 # The verdict: the tuned design of each controller and the hand-set design from before tuning,
-# on 100 held-out Monte Carlo plants of the paper scenario (8 pi s); the same plant per seed for
-# every design and controller (paired).
+# on 1000 held-out Monte Carlo plants of the paper scenario (8 pi s); the same plant per seed for
+# every design and controller (paired). 6000 runs.
 #   tsmc tune config/campaigns/tune.yaml --out results/tune
 #   tsmc verdict config/campaigns/verdict.yaml --tuned results/tune --out results/verdict
 name: verdict
@@ -10,8 +10,8 @@ designs: [tuned, default]         # default: config/<type>.yaml with the fixed c
                                   # below (the hand-set design); tuned: best.json of --tuned
                                   # over that (its values override fixed)
 reference: paper
-seeds: 100                        # seeds 0..99, held out: disjoint from the tuning's training
-                                  # seeds (checked)
+seeds: 1000                       # seeds 0..999, held out: disjoint from the tuning's training
+                                  # seeds 1001-1003 (checked)
 training_spec: tune.yaml          # the tuning spec, for that check
 fixed:                            # the hand-set design before tuning (the default design)
   controller.rbf.width: 1.0

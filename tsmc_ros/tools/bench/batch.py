@@ -7,7 +7,8 @@ the file is kept):
 1. the single-run PyBullet path (``run_indices``, ``--single-runs`` runs one after the other):
    runs/s; the baseline of the ratios;
 2. ``run_indices_batch`` for B = 1, 10, 100, 1000 (``--sizes``): runs/s (set-up included: the
-   URDF read, the laws built), the ratio to row 1 (target >= 20 at B >= 100) and the peak memory
+   URDF read, the laws built; not the one-time load of the compiled kernels, printed apart),
+   the ratio to row 1 (target >= 20 at B >= 100) and the peak memory
    per run of the batch (tracemalloc, numpy's allocations included, in a separate short run:
    tracing slows every allocation);
 
@@ -81,12 +82,17 @@ def _med(xs: list[float]) -> tuple[float, float, float]:
 
 def measure(args: argparse.Namespace) -> dict[str, Any]:
     load0 = os.getloadavg()
+    # The compiled kernels load (or, on a fresh checkout, compile) at their first call in a
+    # process: a one-time cost, timed here and kept out of the rows.
+    t0 = time.perf_counter()
+    _batched(_runs(1), 0.002)
+    warmup = time.perf_counter() - t0
     single = [_single(_runs(args.single_runs), args.duration) for _ in range(args.repeat)]
     rows = []
     for B in args.sizes:
         rate = [_batched(_runs(B), args.duration) for _ in range(args.repeat)]
         rows.append((B, rate, _memory(_runs(B), min(args.duration, 0.05))))
-    return {'single': single, 'rows': rows, 'load': (load0, os.getloadavg())}
+    return {'single': single, 'rows': rows, 'load': (load0, os.getloadavg()), 'warmup': warmup}
 
 
 def render(res: dict[str, Any], args: argparse.Namespace, started: datetime,
@@ -109,7 +115,10 @@ def render(res: dict[str, Any], args: argparse.Namespace, started: datetime,
         lines.append(f'| batched, B = {B} | {m:.2f} ({lo:.2f}-{hi:.2f}) | {m / s_med:.1f} '
                      f'({lo / s_med:.1f}-{hi / s_med:.1f}) | {target} | '
                      f'{mem / 1024:.0f} KiB |')
-    lines += ['', 'A target is "met" only if the lowest repetition meets it.', '']
+    lines += ['', 'A target is "met" only if the lowest repetition meets it. Before the rows, the '
+              f'first batched call of the process took {res["warmup"]:.2f} s (the compiled '
+              'kernels loaded from `__pycache__`, or compiled on a fresh checkout): once per '
+              'process, not in the rows.', '']
     return '\n'.join(lines)
 
 
