@@ -45,7 +45,11 @@ EXPECTED_ROWS = [
     ('4', 'bare loop: miss rate'),
     ('4', 'realtime miss rate - bare miss rate'),
     ('4', 'SCHED_FIFO: realtime miss rate - bare miss rate'),
-    ('4', 'SCHED_FIFO: recorder drops (recorder at normal priority)'),
+    ('4', 'SCHED_FIFO: recorder drops (recorder in SCHED_IDLE)'),
+    ('4', 'lever: the recorder at normal scheduling (scheduling:=normal, before SCHED_IDLE was '
+          'its default): realtime deadline-miss rate'),
+    ('4', 'lever: the same, realtime miss rate - bare miss rate'),
+    ('4', 'lever: the same, recorder CPU (share of one core)'),
     ('5', 'recorder: drops (all package topics, 1 kHz)'),
     ('5', 'recorder: CPU share of one core'),
     ('6', 'tsmc loop.step (filter + law + update) median'),
@@ -74,7 +78,7 @@ TARGETED = {'lockstep / ping-pong ceiling', 'lockstep, composed: real-time facto
             'in-process, PUMA 560 / 3-joint arm: cost per step',
             'recorder: drops (all package topics, 1 kHz)',
             'SCHED_FIFO: realtime miss rate - bare miss rate',
-            'SCHED_FIFO: recorder drops (recorder at normal priority)',
+            'SCHED_FIFO: recorder drops (recorder in SCHED_IDLE)',
             'tsmc loop.step (filter + law + update) median',
             'metrics: JointState messages decoded per second',
             'loss report: time for 250 s / for 25 s (10x the samples; linear ~10)'}

@@ -14,7 +14,6 @@ import sys
 from dataclasses import dataclass
 from functools import cache
 from importlib import metadata
-from pathlib import Path
 from typing import Any
 
 from catkin_pkg.package import parse_package_string

@@ -3,6 +3,7 @@ read back with rosbags (directory and file) and mcap_ros2; SIGINT and SIGTERM cl
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import time
@@ -131,6 +132,9 @@ def test_round_trip_and_sigint(tmp_path: Path, ros_env: dict[str, str], ros_cont
         pub.spin(15.0, lambda: pub.counts.get(f'count {topics.CURRENT_CMD}') == n and
                  pub.counts.get(f'count {topics.JOINT_STATES}') == n)
         assert pub.counts.get(f'count {topics.JOINT_STATES}') == n
+        # scheduling: idle (the default) put every thread of the recorder in SCHED_IDLE
+        tids = [int(t) for t in os.listdir(f'/proc/{rec.pid}/task')]
+        assert len(tids) > 1 and {os.sched_getscheduler(t) for t in tids} == {os.SCHED_IDLE}
         rec.send_signal(signal.SIGINT)
     lines.wait_for('tsmc_recorder: closed', 5)
     msgs = _read_back(out)
@@ -148,6 +152,9 @@ def test_round_trip_and_sigint(tmp_path: Path, ros_env: dict[str, str], ros_cont
     meta = yaml_meta(out)
     assert meta['controller_type'] == 'tsmc' and meta['seed'] == '7'
     assert meta['experiment'] == 'unit' and meta['package_version']
+    # a thread started after the demotion inherited it (checked above): the count is of before
+    sched = meta['recorder_scheduling'].split()
+    assert sched[:2] == ['SCHED_IDLE', 'for'] and 1 < int(sched[2]) <= len(tids)
     drops = json.loads(meta['drops'])
     assert drops['total'] == 0
     params = json.loads(meta['parameters'])
@@ -201,6 +208,18 @@ def test_refuses_to_overwrite(tmp_path: Path, ros_env: dict[str, str]) -> None:
     assert p.returncode == 2
     assert 'exists' in p.stderr and 'overwrite' in p.stderr
     assert (out / 'keep_0.mcap').read_bytes() == b'precious'
+
+
+def test_a_bad_scheduling_is_refused_before_any_bag(tmp_path: Path,
+                                                    ros_env: dict[str, str]) -> None:
+    out = tmp_path / 'never'
+    p = subprocess.run(tsmc_cmd('recorder', '--output', str(out), '--ros-args', '-p',
+                                'scheduling:=fast'), env=ros_env, capture_output=True,
+                       text=True, timeout=60)
+    assert p.returncode == 2
+    assert p.stderr.strip().splitlines() == [
+        "tsmc recorder: bad parameter: scheduling must be one of idle, nice, normal, got 'fast'"]
+    assert not out.exists()
 
 
 def test_a_matched_publisher_that_delivered_nothing_is_unverified_not_zero(

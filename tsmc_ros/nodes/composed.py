@@ -15,7 +15,6 @@ from __future__ import annotations
 import signal
 import sys
 
-import rclpy
 from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
 from rclpy.exceptions import ParameterException
 from rclpy.experimental import EventsExecutor

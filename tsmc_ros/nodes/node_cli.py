@@ -81,22 +81,57 @@ def set_realtime_priority(priority: int) -> str:
         return 'normal scheduling (sched_priority 0)'
     if not hasattr(os, 'sched_setscheduler'):
         return f'sched_priority {priority} ignored: no SCHED_FIFO on this platform'
-    param = os.sched_param(priority)
     try:
-        tids = [int(t) for t in os.listdir('/proc/self/task')]
-    except OSError:
-        tids = [0]
-    try:
-        for tid in tids:
-            try:
-                os.sched_setscheduler(tid, os.SCHED_FIFO, param)
-            except ProcessLookupError:
-                pass            # a thread that ended meanwhile
+        tids = _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO,
+                                                               os.sched_param(priority)))
     except PermissionError:
         return (f'sched_priority {priority} not applied: SCHED_FIFO is not permitted for this '
                 'user (needs root, CAP_SYS_NICE or an rtprio limit in '
                 '/etc/security/limits.conf); running with normal scheduling')
     return f'SCHED_FIFO priority {priority} for {len(tids)} threads'
+
+
+#: The recorder's ``scheduling`` choices (:func:`demote`).
+DEMOTIONS = ('idle', 'nice', 'normal')
+NICE_STEP = 10
+
+
+def demote(mode: str) -> str:
+    """Give every thread of this process (threads started later inherit it) way to the sample
+    loop's processes: ``idle`` puts them in ``SCHED_IDLE`` (they run only on an otherwise idle
+    core), ``nice`` raises their nice value by 10, ``normal`` leaves them. Lowering one's own
+    priority needs no permission; where the platform refuses, nothing changes and the returned
+    text, for the log, says so. A recorder beside a 1 kHz loop on 2 cores: docs/BENCHMARKS.md.
+    """
+    if mode not in DEMOTIONS:
+        raise ValueError(f'scheduling must be one of {", ".join(DEMOTIONS)}, got {mode!r}')
+    if mode == 'normal':
+        return 'normal scheduling'
+    try:
+        if mode == 'idle':
+            n = _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_IDLE,
+                                                               os.sched_param(0)))
+            return f'SCHED_IDLE for {len(n)} threads'
+        n = _each_thread(lambda tid: os.setpriority(
+            os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + NICE_STEP))
+        return f'nice +{NICE_STEP} for {len(n)} threads'
+    except (AttributeError, OSError) as exc:
+        return f'scheduling {mode} not applied ({exc}); running with normal scheduling'
+
+
+def _each_thread(apply: Callable[[int], object]) -> list[int]:
+    """``apply(tid)`` for every thread of this process (0: this thread, where /proc is
+    missing); a thread that ended meanwhile is skipped. Returns the thread ids."""
+    try:
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        tids = [0]
+    for tid in tids:
+        try:
+            apply(tid)
+        except ProcessLookupError:
+            pass
+    return tids
 
 
 class StopFlag:

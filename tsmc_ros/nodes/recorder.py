@@ -28,7 +28,10 @@ readable (``tsmc recover``).
 Parameters (config/recorder.yaml): output, overwrite, topics, run_name, controller_type, seed,
 metadata_json, split_size_mb, split_duration, compression, chunk_size, nominal_period,
 param_delay, param_timeout, urdf, derive_tf (``/tf`` derived from ``/joint_states`` and
-``/robot_description``, see tsmc_ros/io/tf.py).
+``/robot_description``, see tsmc_ros/io/tf.py), scheduling (``idle``, the default: every thread
+in SCHED_IDLE, so the recorder takes only what the 1 kHz loop leaves of the cores; ``nice``:
+nice +10; ``normal``. Measured in docs/BENCHMARKS.md; its backlog is bounded by the readers'
+depth, and the loss accounting proves what it kept).
 """
 from __future__ import annotations
 
@@ -60,7 +63,8 @@ from tsmc_ros.io.bag import BagWriter, QosProfile, WriterOptions, header_stamp_n
 from tsmc_ros.errors import TsmcError
 from tsmc_ros.io.loss import (CONTROLLER_STATE_TOPICS, SAMPLE_TOPICS, LossLedger, Stream,
                            summary_text)
-from tsmc_ros.nodes.node_cli import init_rclpy, StopFlag, message_class, parse_node_args
+from tsmc_ros.nodes.node_cli import (DEMOTIONS, StopFlag, demote, init_rclpy, message_class,
+                                     parse_node_args)
 from tsmc_ros.io.tf import ArmTf, JointStatesToTf
 
 READY_TEXT = 'tsmc_recorder: ready, recording {n} topics to {path}'
@@ -91,7 +95,8 @@ ANNOUNCED = 'published '        # /diagnostics key prefix: ``published <topic>``
 # The parameters this node reads (their defaults: config/recorder.yaml).
 PARAMETERS = ('output', 'overwrite', 'topics', 'run_name', 'controller_type', 'seed',
               'metadata_json', 'split_size_mb', 'split_duration', 'compression', 'chunk_size',
-              'nominal_period', 'param_delay', 'param_timeout', 'arm', 'urdf', 'derive_tf')
+              'nominal_period', 'param_delay', 'param_timeout', 'arm', 'urdf', 'derive_tf',
+              'scheduling')
 _TWO = inspect.Signature([inspect.Parameter(n, inspect.Parameter.POSITIONAL_ONLY)
                           for n in ('msg', 'info')])
 
@@ -148,6 +153,10 @@ class Recorder(Node):
             raise TsmcError(f'metadata_json is not JSON: {exc}') from exc
         if not isinstance(extra, dict):
             raise TsmcError('metadata_json must be a JSON object')
+        self.scheduling = str(g('scheduling').value)
+        if self.scheduling not in DEMOTIONS:
+            raise TsmcError(f'scheduling must be one of {", ".join(DEMOTIONS)}, got '
+                            f'{self.scheduling!r}')
         self.period_ns = int(round(g('nominal_period').value * 1e9))
         self.param_timeout = float(g('param_timeout').value)
         names = list(g('topics').value or topics.PACKAGE_TOPICS)     # [] = all of the package's
@@ -550,6 +559,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f'tsmc recorder: bad parameter: {exc}', file=sys.stderr)
             return 2
         executor.add_node(node)
+        # every thread exists now (the middleware's too); later ones inherit the class
+        sched = demote(node.scheduling)
+        node.meta['recorder_scheduling'] = sched
+        print(f'tsmc_recorder: {sched}', flush=True)
         print(READY_TEXT.format(n=len(node.types), path=node.writer.path), flush=True)
         while not stop and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)

@@ -28,9 +28,9 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from tsmc_ros.tools.bench.report import DEFAULT_OUT, check_out
+from tsmc_ros.tools.bench.report import DEFAULT_OUT, ITEM_SECTIONS, check_out, write_section
 
-SECTION = '## Batched runs'
+SECTION = ITEM_SECTIONS[2]        # '## Batched runs'
 TARGET = 20.0                     # x the single-run throughput per core, at B >= 100
 
 
@@ -122,15 +122,6 @@ def render(res: dict[str, Any], args: argparse.Namespace, started: datetime,
     return '\n'.join(lines)
 
 
-def write_section(text: str, out: Path) -> None:
-    old = out.read_text() if out.exists() else ''
-    i = old.find(SECTION)
-    if i >= 0:
-        j = old.find('\n## ', i + len(SECTION))
-        old = old[:i] + (old[j + 1:] if j >= 0 else '')
-    out.write_text(old.rstrip() + '\n\n' + text if old.strip() else text)
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog='tsmc bench batch', description=__doc__.split('\n\n')[0])
     ap.add_argument('--duration', type=float, default=1.0, help='sim s per run')
@@ -153,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     text = render(res, args, started, time.perf_counter() - t0)
     print(text)
     if not args.no_write:
-        write_section(text, args.out)
+        write_section(args.out, SECTION, text)
         print(f'wrote the "{SECTION[3:]}" section of {args.out}', file=sys.stderr)
     return 0
 

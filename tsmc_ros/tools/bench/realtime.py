@@ -13,19 +13,25 @@ from tsmc_ros.tools.bench.driver import ctrl_args, driver_params, driver_result
 from tsmc_ros.tools.bench.stats import Rep, Row, column, jitter_us
 
 
-def measure(runner: Runner, r: int, priority: int = 0) -> dict[str, Any]:
+def measure(runner: Runner, r: int, priority: int = 0, scheduling: str = '') -> dict[str, Any]:
     """Driver (realtime), controller and recorder; ``priority`` > 0: driver and controller
-    with ``sched_priority:=priority`` (the recorder keeps normal scheduling)."""
+    with ``sched_priority:=priority``; ``scheduling``: the recorder's (its default, SCHED_IDLE,
+    if empty; ``normal``: the lever's row, the recorder as it ran before that default)."""
     from tsmc_ros.nodes.recorder import READY_TEXT
 
     cfg = runner.cfg
     bag = runner.workdir / f'realtime_bag_p{priority}_{r}'
     res = runner.workdir / f'realtime_p{priority}_{r}.json'
     label = 'realtime' if priority == 0 else f'realtime SCHED_FIFO {priority}'
+    if scheduling:
+        bag = bag.with_name(f'{bag.name}_{scheduling}')
+        res = res.with_name(f'{res.stem}_{scheduling}.json')
+        label += f', recorder {scheduling}'
     prio = ['-p', f'sched_priority:={priority}']
     rec = runner.start('recorder', ['recorder', '--ros-args', '-p', f'output:={bag}',
                                     '-p', 'overwrite:=true', '-p', 'run_name:=bench',
-                                    '-p', 'controller_type:=tsmc'])
+                                    '-p', 'controller_type:=tsmc',
+                                    *(['-p', f'scheduling:={scheduling}'] if scheduling else [])])
     ctrl = drv = None
     samples: list[tuple[float, float, float, float]] = []   # wall, cpu rec, ctrl, drv
     try:
@@ -106,6 +112,14 @@ def rows(reps: list[Rep], cfg: BenchConfig) -> list[Row]:
             col(lambda r: 100 * (r['realtime_fifo']['miss_rate']
                                  - r['bare_fifo']['miss_rate'])),
             '<= 1', lambda v: v <= 1.0, '.3f'),
-        Row('4', 'SCHED_FIFO: recorder drops (recorder at normal priority)', 'messages',
+        Row('4', 'SCHED_FIFO: recorder drops (recorder in SCHED_IDLE)', 'messages',
             col(lambda r: r['realtime_fifo']['rec_drops']), '0', lambda v: v == 0, '.0f'),
+        Row('4', 'lever: the recorder at normal scheduling (scheduling:=normal, before '
+            'SCHED_IDLE was its default): realtime deadline-miss rate', '%',
+            col(lambda r: 100 * r['realtime_rec_normal']['miss_rate']), fmt='.3f'),
+        Row('4', 'lever: the same, realtime miss rate - bare miss rate', 'pp',
+            col(lambda r: 100 * (r['realtime_rec_normal']['miss_rate']
+                                 - r['bare']['miss_rate'])), fmt='.3f'),
+        Row('4', 'lever: the same, recorder CPU (share of one core)', '%',
+            col(lambda r: 100 * r['realtime_rec_normal']['cpu_share']['recorder']), fmt='.1f'),
     ]

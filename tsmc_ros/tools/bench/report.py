@@ -21,7 +21,8 @@ from tsmc_ros.tools.bench.common import BenchConfig
 from tsmc_ros.tools.bench.stats import Row
 
 DEFAULT_OUT = Path('docs/BENCHMARKS.md')    # relative to the working directory: the repository
-ITEM_SECTIONS = ('## Index-only runs', '## Campaigns')     # the items' headings in the file
+# the items' headings in the file (written by tsmc bench inprocess / campaign / batch)
+ITEM_SECTIONS = ('## Index-only runs', '## Campaigns', '## Batched runs')
 
 
 def _section_span(text: str, heading: str) -> tuple[int, int] | None:
@@ -175,7 +176,15 @@ FIXES = [
     'linear: decompression and the scan of every record). The arm GIF had a frame per 1/8 s of '
     'sim time, each redrawing the whole tool-tip trail (250 s: 2001 frames, 84 s; 2500 s would be '
     '20001 frames, ~6 GB of them in memory); it now has at most 400 frames, a time-lapse beyond '
-    '50 s: 250 s in 16 s.', '']
+    '50 s: 250 s in 16 s.',
+    '- the recorder shared the 2 cores with the 1 kHz loop at equal priority. It now puts '
+    'every thread in SCHED_IDLE (its `scheduling` parameter: idle, the default; nice; normal), '
+    'so it runs on what the loop leaves. `tsmc composed` in realtime beside a recorder of every '
+    'package topic, 30 s runs alternating the two settings, 3 each (2026-12-22): deadline misses '
+    '13.4, 10.0, 2.9 % (recorder normal) -> 3.0, 2.9, 2.0 % (idle), 0 messages lost in all six, '
+    'the recorder at 45-59 % of a core either way. Pinning the loop process to one core and the '
+    'recorder to the other was worse (9.7 % misses in one 20 s run); `nice -n 19` helped less '
+    'than SCHED_IDLE (1.9 against 1.7 % in 20 s runs minutes apart).', '']
 
 
 def limits(rows: list[Row], busy: float) -> list[str]:

@@ -57,6 +57,8 @@ class Bench:
             rep['bare'] = bare_loop.measure(rn, r)
             self.log(f'  realtime 1 kHz with the recorder, {cfg.realtime_duration:g} s')
             rep['realtime'] = realtime.measure(rn, r)
+            self.log('  the same with the recorder at normal scheduling (the lever, off)')
+            rep['realtime_rec_normal'] = realtime.measure(rn, r, scheduling='normal')
             p = cfg.fifo_priority
             self.log(f'  the same two with SCHED_FIFO priority {p}')
             rep['bare_fifo'] = bare_loop.measure(rn, r, p)
