@@ -25,3 +25,5 @@ tsmc_controller:
     diagnostics_period: 1.0         # s, /diagnostics publication period (steady clock)
     sched_priority: 0               # 1-99: run the process in SCHED_FIFO at this priority
                                     # (needs root or CAP_SYS_NICE); 0 = normal scheduling
+    gc_freeze: true                 # the startup objects frozen out of the garbage
+                                    # collector before the loop (no ~20 ms full collection mid-run)

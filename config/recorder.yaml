@@ -19,5 +19,5 @@ tsmc_recorder:
                            # tsmc_arm, the default arm) ...
     urdf: ''               # ... unless this names one; '' = the arm's
     derive_tf: true        # write /tf (from /joint_states), /tf_static and /robot_description
-    scheduling: idle       # idle (SCHED_IDLE: runs on what the 1 kHz loop leaves of the cores) | nice
-                           # (nice +10) | normal
+    scheduling: normal     # normal | idle (SCHED_IDLE: runs on what a realtime loop leaves of the
+                           # cores; tsmc experiment and the launch file pick it in realtime) | nice

@@ -24,6 +24,8 @@ sim_driver:
     diagnostics_period: 1.0     # wall s between /diagnostics messages
     sched_priority: 0           # 1-99: run the process in SCHED_FIFO at this priority (needs
                                 # root or CAP_SYS_NICE; fewer realtime misses); 0 = normal
+    gc_freeze: true             # the startup objects frozen out of the garbage
+                                # collector before the loop (no ~20 ms full collection mid-run)
     tf_rate: 50.0               # Hz of the driver's own /tf where tf2_msgs exists (full ROS); 0 = off
     # --- plant: the arm ----------------------------------------------------------------------
     # An arm is a folder: URDF + arm.yaml (joint names, drive and sensor table: torque_constant,

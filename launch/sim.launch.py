@@ -28,6 +28,7 @@ from tsmc_ros.tools.experiment import CONTROLLER_TOPICS
 from tsmc_ros.core.controllers import CONTROLLER_TYPES
 from tsmc_ros.io.arm import DEFAULT_ARM
 from tsmc_ros.io.config import node_default
+from tsmc_ros.nodes.node_cli import recorder_scheduling
 from tsmc_ros.nodes.recorder import MATCHED_TEXT
 
 PACKAGE = 'tsmc_ros'
@@ -132,7 +133,8 @@ def nodes(context: LaunchContext) -> list[Action]:
         sigterm_timeout=close_timeout, sigkill_timeout=close_timeout,
         parameters=[config_file('recorder'),
                     {'output': LaunchConfiguration('bag').perform(context),
-                     'controller_type': ctype, 'run_name': ctype, 'arm': arm}])
+                     'controller_type': ctype, 'run_name': ctype, 'arm': arm,
+                     'scheduling': recorder_scheduling(mode)}])
     return [recorder, shutdown_on_exit(recorder), controller, shutdown_on_exit(controller),
             RegisterEventHandler(OnProcessIO(target_action=recorder,
                                              on_stdout=StartWhenMatched(start_driver)))]

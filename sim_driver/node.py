@@ -50,7 +50,7 @@ from tsmc_ros.io.config import (DDS_PROFILE_VARS, dds_profile_is_the_packages, d
                                 node_defaults)
 from tsmc_ros.errors import MessageError, ParameterError, PlantDivergedError, TsmcError
 from tsmc_ros.nodes.node_cli import (MATCHED, init_rclpy, flush_publishers, parse_node_args,
-                                     reliable_qos, set_realtime_priority, teardown,
+                                     freeze_gc, reliable_qos, set_realtime_priority, teardown,
                                      wait_matched_subscribers)
 
 MODES = ('lockstep', 'realtime')
@@ -89,6 +89,7 @@ class DriverParams:
     publish_velocity: bool = _default('publish_velocity')
     diagnostics_period: float = _default('diagnostics_period')  # wall s
     sched_priority: int = _default('sched_priority')    # SCHED_FIFO 1-99; 0 = normal
+    gc_freeze: bool = _default('gc_freeze')             # startup objects out of the collector
     tf_rate: float = _default('tf_rate')                # Hz of /tf where tf2_msgs imports
 
     def __post_init__(self) -> None:
@@ -111,6 +112,8 @@ class DriverParams:
         if not 0.0 < self.deadline <= 1.0:
             raise ParameterError(f'deadline must be in (0, 1] (fraction of the period), '
                                  f'got {self.deadline}')
+        if not isinstance(self.gc_freeze, bool):
+            raise ParameterError(f'gc_freeze must be true or false, got {self.gc_freeze!r}')
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> 'DriverParams':
@@ -631,6 +634,7 @@ def main(argv: list[str] | None = None) -> int:
         ex = EventsExecutor(context=node.context)
         ex.add_node(node)
         node.get_logger().info(set_realtime_priority(node.dp.sched_priority))
+        node.get_logger().info(freeze_gc(node.dp.gc_freeze))
         return node.run(ex)
     finally:
         teardown(ex, node)

@@ -56,6 +56,15 @@ def test_all_outputs_exist_and_table_is_complete(experiment: tuple[Path, str]) -
             assert f'| {c.upper()} | {j} | ' in stdout, stdout[-2000:]
     summary = (out / 'summary.md').read_text()
     assert 'real-time factor' in summary and 'lockstep' in summary
+    # every fault count of the driver, per run, from its final diagnostics in the bag: a
+    # lockstep run has none of the realtime faults, so each is a number, 0 (not '-')
+    head = next(ln for ln in summary.splitlines() if ln.startswith('| controller |'))
+    assert [h.strip() for h in head.strip('|').split('|')][3:] == [
+        'deadline misses', 'late commands', 'overruns', 'skipped samples', 'watchdog trips',
+        'lockstep timeouts', 'current clamps']
+    for c in CONTROLLERS:
+        row = next(ln for ln in summary.splitlines() if ln.startswith(f'| {c} |'))
+        assert [v.strip() for v in row.strip('|').split('|')][3:8] == ['0'] * 5, row
 
 
 def test_every_bag_reads_back_with_rosbags(experiment: tuple[Path, str]) -> None:

@@ -127,12 +127,12 @@ def _read_back(b: Path) -> list[Any]:
 
 def test_round_trip_and_sigint(tmp_path: Path, ros_env: dict[str, str], ros_context: Any) -> None:
     out = tmp_path / 'run'
-    with recording(out, ros_env, ros_context) as (rec, lines, pub):
+    with recording(out, ros_env, ros_context, '-p', 'scheduling:=idle') as (rec, lines, pub):
         n = pub.publish(0, 1500)
         pub.spin(15.0, lambda: pub.counts.get(f'count {topics.CURRENT_CMD}') == n and
                  pub.counts.get(f'count {topics.JOINT_STATES}') == n)
         assert pub.counts.get(f'count {topics.JOINT_STATES}') == n
-        # scheduling: idle (the default) put every thread of the recorder in SCHED_IDLE
+        # scheduling:=idle (what a realtime run gives it) put every thread in SCHED_IDLE
         tids = [int(t) for t in os.listdir(f'/proc/{rec.pid}/task')]
         assert len(tids) > 1 and {os.sched_getscheduler(t) for t in tids} == {os.SCHED_IDLE}
         rec.send_signal(signal.SIGINT)
@@ -197,6 +197,7 @@ def test_sigterm_during_recording_loses_nothing_received(tmp_path: Path, ros_env
     assert stamps == [k * 10**6 for k in range(len(msgs))]
     assert len(msgs) <= sent
     assert json.loads(yaml_meta(out)['received'])[topics.JOINT_STATES] == len(msgs)
+    assert yaml_meta(out)['recorder_scheduling'] == 'normal scheduling'     # the default
 
 
 def test_refuses_to_overwrite(tmp_path: Path, ros_env: dict[str, str]) -> None:

@@ -347,6 +347,7 @@ def test_realtime_without_controller_and_sigterm(ros_context: Any, ros_env: dict
     finally:
         c.close(proc)
     assert proc.returncode == 0, out
+    assert 'startup objects frozen out of the collector' in out     # gc_freeze: true (default)
     if 'SCHED_FIFO priority 5 for' in out:
         assert policies == {os.SCHED_FIFO} and prios == {5} and len(tids) >= 4, (policies, prios)
     else:

@@ -51,7 +51,8 @@ from tsmc_ros.core.trajectory import (REFERENCE_MODES, ReferenceManager, Traject
                                       validate_trajectory)
 from tsmc_ros.errors import MessageError, ParameterError, TrajectoryError
 from tsmc_ros.nodes.node_cli import (MATCHED, init_rclpy, FLUSH_TIMEOUT_S, StopFlag, flush_publishers,
-                                     parse_node_args, reliable_qos, set_realtime_priority, teardown)
+                                     freeze_gc, parse_node_args, reliable_qos,
+                                     set_realtime_priority, teardown)
 
 VELOCITY_SOURCES: tuple[str, ...] = ('filter', 'message')
 # Keys that belong to the control law: an override under these prefixes that the law does not
@@ -78,6 +79,7 @@ class NodeParams:
     period: float
     diagnostics_period: float
     sched_priority: int
+    gc_freeze: bool
     arm: str                               # whose joint names, reference and designs apply
 
     def __post_init__(self) -> None:
@@ -98,6 +100,8 @@ class NodeParams:
                 or not 0 <= self.sched_priority <= 99:
             raise ParameterError(f'sched_priority = {self.sched_priority!r}: 0 (normal '
                                  'scheduling) or a SCHED_FIFO priority 1-99')
+        if not isinstance(self.gc_freeze, bool):
+            raise ParameterError(f'gc_freeze = {self.gc_freeze!r}: true or false')
         if not self.joint_names or len(set(self.joint_names)) != len(self.joint_names) or \
                 not all(isinstance(j, str) and j for j in self.joint_names):
             raise ParameterError(f'joint_names = {list(self.joint_names)!r}: must be distinct, '
@@ -554,6 +558,7 @@ def main(argv: list[str] | None = None) -> int:
         executor = rclpy.experimental.EventsExecutor()
         executor.add_node(node)
         node.get_logger().info(set_realtime_priority(node.p.sched_priority))
+        node.get_logger().info(freeze_gc(node.p.gc_freeze))
         try:
             # spin_once in a loop, not spin(): EventsExecutor.spin() in rclpy 7.1.6 does not
             # return when SIGINT/SIGTERM shut the context down; spin_once raises then.

@@ -6,6 +6,7 @@ Not part of the pure core (imports rclpy).
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib.util
 import os
 import re
@@ -91,9 +92,31 @@ def set_realtime_priority(priority: int) -> str:
     return f'SCHED_FIFO priority {priority} for {len(tids)} threads'
 
 
+def freeze_gc(enabled: bool) -> str:
+    """Collect once, then move every object alive now (the imports, the nodes, the
+    middleware's Python side: ~6e4 here) into the collector's permanent generation, so that a
+    full collection in the middle of the loop walks only what the loop allocated since: here
+    ~0.01 ms instead of ~20 ms, which is a run of missed samples at 1 kHz. Nothing is
+    disabled: the young generations still collect the loop's garbage. Returns what was done,
+    for the log."""
+    if not enabled:
+        return 'gc: not frozen (gc_freeze false)'
+    gc.collect()
+    gc.freeze()
+    return f'gc: {gc.get_freeze_count()} startup objects frozen out of the collector'
+
+
 #: The recorder's ``scheduling`` choices (:func:`demote`).
 DEMOTIONS = ('idle', 'nice', 'normal')
 NICE_STEP = 10
+
+
+def recorder_scheduling(mode: str) -> str:
+    """The recorder's ``scheduling`` beside a driver in ``mode``: ``idle`` in realtime, where
+    it was measured to help; ``normal`` in lockstep, where the loop runs as fast as the cores
+    allow and leaves an idle-class recorder almost nothing (measured: the demo's recorder fell
+    behind, lost messages and was killed at its close)."""
+    return 'idle' if mode == 'realtime' else 'normal'
 
 
 def demote(mode: str) -> str:

@@ -198,10 +198,12 @@ def run_ros(controller: str, args: argparse.Namespace, bag: Path, plant_override
     urdf = str(plant_overrides.get('urdf') or (load_arm(arm).urdf if arm else ''))
     # the controller takes the arm (joint names, reference, designs) from the same parameter
     arm_params = {k: plant_overrides[k] for k in ('arm', 'joint_names') if k in plant_overrides}
+    from tsmc_ros.nodes.node_cli import recorder_scheduling   # (rclpy: imported when run)
     try:
         rec = start('recorder', ['recorder', '--ros-args', *_ros_args({
             'output': str(bag), 'overwrite': True, 'run_name': controller,
             'controller_type': controller, 'seed': args.seed,
+            'scheduling': recorder_scheduling(args.mode),
             'metadata_json': json.dumps(meta), **({'urdf': urdf} if urdf else {})})],
             env, log_dir)
         children.append(rec)
@@ -400,6 +402,14 @@ def driver_diagnostics(bag: Path) -> dict[str, str]:
     return last
 
 
+# The driver's fault counts (its final /diagnostics in the bag) that the summary shows per run:
+# realtime faults first (ARCHITECTURE.md: what each one means), then lockstep's and the plant's.
+SUMMARY_FAULTS = (('deadline_misses', 'deadline misses'), ('late_commands', 'late commands'),
+                  ('overruns', 'overruns'), ('skipped_samples', 'skipped samples'),
+                  ('watchdog_trips', 'watchdog trips'), ('lockstep_timeouts', 'lockstep timeouts'),
+                  ('clamps', 'current clamps'))
+
+
 def write_summary(out: Path, args: argparse.Namespace, results: list[RunResult],
                   table: dict[str, Any], total_wall: float) -> None:
     lines = ['# tsmc experiment summary', '',
@@ -408,14 +418,13 @@ def write_summary(out: Path, args: argparse.Namespace, results: list[RunResult],
              f'- backend `{args.backend}`, mode `{args.mode}`, scenario `{args.scenario}`, '
              f'seed {args.seed}, {args.duration:.3f} s of sim time per controller, 1 kHz',
              f'- total wall time {total_wall:.1f} s', '',
-             '| controller | wall time (s) | real-time factor | deadline misses | '
-             'lockstep timeouts | current clamps |',
-             '|---|---|---|---|---|---|']
+             '| controller | wall time (s) | real-time factor | ' + ' | '.join(
+                 h for _, h in SUMMARY_FAULTS) + ' |',
+             '|---|---|---' + '|---' * len(SUMMARY_FAULTS) + '|']
     for r in results:
         d = driver_diagnostics(r.bag)
         lines.append(f'| {r.controller} | {r.wall_time:.1f} | {r.real_time_factor:.2f} | '
-                     f'{d.get("deadline_misses", "-")} | {d.get("lockstep_timeouts", "-")} | '
-                     f'{d.get("clamps", "-")} |')
+                     + ' | '.join(str(d.get(k, '-')) for k, _ in SUMMARY_FAULTS) + ' |')
     lines += ['', '## Table I (this simulation)', '', (out / 'table.md').read_text()]
     (out / 'summary.md').write_text('\n'.join(lines) + '\n')
 

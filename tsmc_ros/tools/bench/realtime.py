@@ -13,10 +13,13 @@ from tsmc_ros.tools.bench.driver import ctrl_args, driver_params, driver_result
 from tsmc_ros.tools.bench.stats import Rep, Row, column, jitter_us
 
 
-def measure(runner: Runner, r: int, priority: int = 0, scheduling: str = '') -> dict[str, Any]:
+def measure(runner: Runner, r: int, priority: int = 0, scheduling: str = '',
+            gc_freeze: bool = True) -> dict[str, Any]:
     """Driver (realtime), controller and recorder; ``priority`` > 0: driver and controller
-    with ``sched_priority:=priority``; ``scheduling``: the recorder's (its default, SCHED_IDLE,
-    if empty; ``normal``: the lever's row, the recorder as it ran before that default)."""
+    with ``sched_priority:=priority``; ``scheduling``: the recorder's (empty: what a realtime
+    run gives it, idle, as tsmc experiment does; ``normal``: the lever's row, as before);
+    ``gc_freeze`` False: driver and controller without it (the other lever's row)."""
+    from tsmc_ros.nodes.node_cli import recorder_scheduling
     from tsmc_ros.nodes.recorder import READY_TEXT
 
     cfg = runner.cfg
@@ -27,11 +30,15 @@ def measure(runner: Runner, r: int, priority: int = 0, scheduling: str = '') -> 
         bag = bag.with_name(f'{bag.name}_{scheduling}')
         res = res.with_name(f'{res.stem}_{scheduling}.json')
         label += f', recorder {scheduling}'
-    prio = ['-p', f'sched_priority:={priority}']
+    scheduling = scheduling or recorder_scheduling('realtime')
+    prio = ['-p', f'sched_priority:={priority}', '-p', f'gc_freeze:={str(gc_freeze).lower()}']
+    if not gc_freeze:
+        bag, res = bag.with_name(f'{bag.name}_gc'), res.with_name(f'{res.stem}_gc.json')
+        label += ', no gc_freeze'
     rec = runner.start('recorder', ['recorder', '--ros-args', '-p', f'output:={bag}',
                                     '-p', 'overwrite:=true', '-p', 'run_name:=bench',
                                     '-p', 'controller_type:=tsmc',
-                                    *(['-p', f'scheduling:={scheduling}'] if scheduling else [])])
+                                    '-p', f'scheduling:={scheduling}'])
     ctrl = drv = None
     samples: list[tuple[float, float, float, float]] = []   # wall, cpu rec, ctrl, drv
     try:
@@ -122,4 +129,10 @@ def rows(reps: list[Rep], cfg: BenchConfig) -> list[Row]:
                                  - r['bare']['miss_rate'])), fmt='.3f'),
         Row('4', 'lever: the same, recorder CPU (share of one core)', '%',
             col(lambda r: 100 * r['realtime_rec_normal']['cpu_share']['recorder']), fmt='.1f'),
+        Row('4', 'realtime: driver overruns (samples it sent late itself: its own stalls)', '',
+            col(lambda r: r['realtime']['counts'].get('overruns', 0)), fmt='.0f'),
+        Row('4', 'lever: driver and controller with gc_freeze:=false: realtime deadline-miss '
+            'rate', '%', col(lambda r: 100 * r['realtime_gc_off']['miss_rate']), fmt='.3f'),
+        Row('4', 'lever: the same, driver overruns', '',
+            col(lambda r: r['realtime_gc_off']['counts'].get('overruns', 0)), fmt='.0f'),
     ]

@@ -177,14 +177,24 @@ FIXES = [
     'sim time, each redrawing the whole tool-tip trail (250 s: 2001 frames, 84 s; 2500 s would be '
     '20001 frames, ~6 GB of them in memory); it now has at most 400 frames, a time-lapse beyond '
     '50 s: 250 s in 16 s.',
-    '- the recorder shared the 2 cores with the 1 kHz loop at equal priority. It now puts '
-    'every thread in SCHED_IDLE (its `scheduling` parameter: idle, the default; nice; normal), '
-    'so it runs on what the loop leaves. `tsmc composed` in realtime beside a recorder of every '
+    '- the recorder shared the 2 cores with the 1 kHz loop at equal priority. In realtime runs it '
+    'now puts every thread in SCHED_IDLE (its `scheduling` parameter: normal, the default; idle, '
+    'which `tsmc experiment --mode realtime` and the launch file pick; nice), so it runs on what '
+    'the loop leaves (not in lockstep: there an idle recorder fell behind and lost messages). `tsmc composed` in realtime beside a recorder of every '
     'package topic, 30 s runs alternating the two settings, 3 each (2026-12-22): deadline misses '
     '13.4, 10.0, 2.9 % (recorder normal) -> 3.0, 2.9, 2.0 % (idle), 0 messages lost in all six, '
     'the recorder at 45-59 % of a core either way. Pinning the loop process to one core and the '
     'recorder to the other was worse (9.7 % misses in one 20 s run); `nice -n 19` helped less '
-    'than SCHED_IDLE (1.9 against 1.7 % in 20 s runs minutes apart).', '']
+    'than SCHED_IDLE (1.9 against 1.7 % in 20 s runs minutes apart).',
+    '- a full collection of the garbage collector walks the ~65000 objects alive after start-up '
+    '(imports, nodes, middleware): 24 ms here, a run of missed samples at 1 kHz. Driver and '
+    'controller now freeze those objects out of the collector before the loop (`gc_freeze`, '
+    'default true). The same 30 s realtime runs with the recorder idle, 3 each, alternating: '
+    'driver overruns 38, 29, 43 -> 24, 19, 20 (every run with the freeze below every run '
+    'without); deadline misses 3.7, 3.1, 3.7 % -> 4.6, 1.7, 3.0 %: no difference beyond the '
+    'spread. A recorder that only counts its messages (raw subscriptions to the same 9 topics, '
+    'an empty callback) takes 31 % of a core at 1 kHz: the rclpy per-message floor is twice '
+    'the 15 % target, before any bag is written.', '']
 
 
 def limits(rows: list[Row], busy: float) -> list[str]:

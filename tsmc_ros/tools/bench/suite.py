@@ -59,6 +59,8 @@ class Bench:
             rep['realtime'] = realtime.measure(rn, r)
             self.log('  the same with the recorder at normal scheduling (the lever, off)')
             rep['realtime_rec_normal'] = realtime.measure(rn, r, scheduling='normal')
+            self.log('  the same with gc_freeze:=false for driver and controller (the lever, off)')
+            rep['realtime_gc_off'] = realtime.measure(rn, r, gc_freeze=False)
             p = cfg.fifo_priority
             self.log(f'  the same two with SCHED_FIFO priority {p}')
             rep['bare_fifo'] = bare_loop.measure(rn, r, p)
