@@ -307,7 +307,10 @@ def test_driver_sigkill_controller_goes_stale_and_recovers(tmp_path: Path,
         published = {s for s, _, _ in lis.js}
         # (our /joint_states reader may match the driver a few samples late: from its first)
         run1_stamps = [s for s, _, _ in lis.cmd[:n0] if s >= min(published)]
-        assert set(run1_stamps) <= published, sorted(set(run1_stamps) - published)[:5]
+        # The one exception: the sample in flight at the kill (lockstep: at most one), which
+        # the driver's writer delivered to the controller and not yet to our reader.
+        extra = sorted(set(run1_stamps) - published)
+        assert len(extra) <= 1 and all(s > max(published) for s in extra), extra[:5]
         run1 = {s: u for s, u, _ in lis.cmd[:n0]}
         assert all(run1[s] == u for s, u, _ in lis.cmd[:n0])
         drv2 = Proc(tmp_path / 'driver2.log', ros_env, 'sim-driver', '--ros-args', *NO_GRACE,
