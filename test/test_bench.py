@@ -46,8 +46,8 @@ EXPECTED_ROWS = [
     ('4', 'realtime miss rate - bare miss rate'),
     ('4', 'SCHED_FIFO: realtime miss rate - bare miss rate'),
     ('4', 'SCHED_FIFO: recorder drops (recorder in SCHED_IDLE)'),
-    ('4', 'lever: the recorder at normal scheduling (scheduling:=normal, before SCHED_IDLE was '
-          'its default): realtime deadline-miss rate'),
+    ('4', 'lever: the recorder at normal scheduling (scheduling:=normal, as before realtime '
+          'runs chose idle): realtime deadline-miss rate'),
     ('4', 'lever: the same, realtime miss rate - bare miss rate'),
     ('4', 'lever: the same, recorder CPU (share of one core)'),
     ('4', 'realtime: driver overruns (samples it sent late itself: its own stalls)'),
