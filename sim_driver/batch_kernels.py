@@ -10,9 +10,11 @@ that kept small and middle batches slow. Compiled, a 3-joint state costs about a
 agree to rounding, and that both agree with PyBullet.
 
 Each state is computed alone (no operation mixes runs), so a run's result does not depend on
-the batch it is in. Compiled with ``cache=True``: the first import in a fresh checkout compiles
-(a few seconds) and later processes load the machine code from ``__pycache__``.
+the batch it is in. Compiled with ``cache=True``: the first call in a fresh checkout compiles
+(about 12 s here) and later processes load the machine code from ``__pycache__`` (about 1 s).
 """
+# mypy: disable-error-code="no-untyped-def"
+# (the kernels' arguments are typed by Numba at their first call)
 from __future__ import annotations
 
 import numpy as np
@@ -83,7 +85,7 @@ def _cross(a: Arr, b: Arr, out: Arr) -> None:
 
 
 @njit(cache=True)
-def _scratch(n):  # type: ignore[no-untyped-def]
+def _scratch(n):
     """Work arrays of :func:`_terms_one` for an n-joint chain."""
     return (np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((n, 3, 3)), np.empty((n, 3)),
             np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)),
@@ -92,7 +94,7 @@ def _scratch(n):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _terms_one(sweep, parent, E, E1, E2, a, p, Sa, Sp, m_, h_, IO_, mc_, Pshift_, ib,  # type: ignore[no-untyped-def]
+def _terms_one(sweep, parent, E, E1, E2, a, p, Sa, Sp, m_, h_, IO_, mc_, Pshift_, ib,
                q, qd, g, M_out, h_out, work):
     """M(q) (n, n) into M_out and h(q, q_dot) (n,) into h_out for one state q, qd (n,), with
     run ib's inertial parameters (0 if the runs share them); work: :func:`_scratch`."""
@@ -200,7 +202,7 @@ def _terms_one(sweep, parent, E, E1, E2, a, p, Sa, Sp, m_, h_, IO_, mc_, Pshift_
 
 
 @njit(cache=True)
-def _terms(sweep, parent, E, E1, E2, a, p, Sa, Sp, m_, h_, IO_, mc_, Pshift_,  # type: ignore[no-untyped-def]
+def _terms(sweep, parent, E, E1, E2, a, p, Sa, Sp, m_, h_, IO_, mc_, Pshift_,
            q, qd, g, M_out, h_out):
     B, n = q.shape
     shared = m_.shape[0] == 1
@@ -220,7 +222,7 @@ LIVE, BAD_COMMAND, LEFT_BOX = 0, 1, 2
 
 
 @njit(cache=True)
-def _solve(A, x, n):  # type: ignore[no-untyped-def]
+def _solve(A, x, n):
     """A x = b in place for n > 3 (b in x; A overwritten): Gaussian elimination with partial
     pivoting; NaN for a singular or non-finite A."""
     for r in range(n):
@@ -260,7 +262,7 @@ def advance(chain: KernelChain, g: float, *state_and_params: object) -> None:
 
 
 @njit(cache=True)
-def _advance(sweep, parent, E, E1, E2, a, p, Sa, Sp, m_, h_, IO_, mc_, Pshift_, g,  # type: ignore[no-untyped-def]
+def _advance(sweep, parent, E, E1, E2, a, p, Sa, Sp, m_, h_, IO_, mc_, Pshift_, g,
              q, qd, cur, u, live, code, fail_s, snap, sat,
              imax, alpha, lag, GKt, Jr, Bv, Fp, Fn, Fp_vc, Fn_vc, vc,
              dist, has_dist, dt, substeps, lo, hi, unbounded):
@@ -339,7 +341,7 @@ def _advance(sweep, parent, E, E1, E2, a, p, Sa, Sp, m_, h_, IO_, mc_, Pshift_, 
 
 
 @njit(cache=True)
-def quantize(q, enc_row, z, sd, res, live, y):  # type: ignore[no-untyped-def]
+def quantize(q, enc_row, z, sd, res, live, y):
     """Encoder readings y = rint((q + noise) / res) res of the live runs, in place: run b's
     noise is z[enc_row[b]] sd[enc_row[b]] (rad), none where enc_row[b] < 0 (ArmPlant's
     order of operations; + 0.0 turns -0.0 into 0.0)."""

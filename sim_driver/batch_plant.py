@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from sim_driver.plant import PlantParams
 from sim_driver.rigid_body import BatchInertia, RigidBodyChain, stack_inertia
-from sim_driver.batch_kernels import BAD_COMMAND, KernelChain, advance, quantize
+from sim_driver.batch_kernels import BAD_COMMAND, LIVE, KernelChain, advance, quantize
 from tsmc_ros.errors import ParameterError, PlantDivergedError, TsmcError
 from tsmc_ros.io.arm import _urdf_limits      # the URDF's joint limits, as load_arm reads them
 
@@ -187,7 +187,7 @@ class BatchPlant:
             dist = np.stack([self._disturbance(self.t + s * self._dt, noise)
                              for s in range(self._m)])
         live = ~self.failed
-        code = np.zeros(self.B, dtype=np.int64)
+        code = np.full(self.B, LIVE, dtype=np.int64)
         fail_s = np.zeros(self.B, dtype=np.int64)
         # clamp, lag, rigid body, friction, solve, Euler and the box test: compiled, per run
         advance(self._kernel, self._g, self.q, self.q_dot, self.current, u, live, code, fail_s,
@@ -195,7 +195,7 @@ class BatchPlant:
                 self._GKt, self._Jr, self._Bv, self._Fp, self._Fn, self._Fp_vc, self._Fn_vc,
                 self._vc, dist, self._any_dist, self._dt, self._m, self._lower, self._upper,
                 self._unbounded)
-        for b in np.flatnonzero(code):
+        for b in np.flatnonzero(code != LIVE):
             b = int(b)
             if code[b] == BAD_COMMAND:
                 self._fail(b, ParameterError(f'armature current command must be {self.n} '

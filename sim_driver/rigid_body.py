@@ -68,7 +68,7 @@ from tsmc_ros.io.arm import load_arm
 Arr = NDArray[np.float64]
 Mat3 = tuple[Vec3, Vec3, Vec3]
 
-PAYLOAD_RADIUS = 0.03      # m: ArmPlant's payload, a solid sphere of this radius (plant.py uses it)
+PAYLOAD_RADIUS = 0.03      # m: ArmPlant's payload, a solid sphere of this radius (plant.py)
 
 
 def _quat_matrix(q: Quat) -> Arr:

@@ -18,6 +18,8 @@ bit.
 
 Units: q (rad), q_dot (rad/s), S (rad/s), u (A).
 """
+# mypy: disable-error-code="no-untyped-def"
+# (the Numba kernels' arguments are typed by Numba at their first call)
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -186,7 +188,7 @@ class BatchControlLoop:
         self._args = (
             row(d.f_a, z1), row(d.f_b, z1), row(d.K, zn), row(d.r, z1), row(d.rho, z1),
             row(d.Lambda, zn), row(d.p, z1), row(d.es, zn), row(d.K1, zn), row(d.K2, zn),
-            row(None if d.kind == 'pd' or d.p is None else d.Lambda * d.p, zn),
+            row(None if d.p is None else d.Lambda * d.p, zn),
             row(None if d.K2 is None else 2.0 * d.K2, zn),
             row(None if d.p is None else d.p - 1.0, z1),
             row(d.offset, np.zeros((B, 4 * d.n))), row(d.half_range, np.ones((B, 4 * d.n))),
@@ -251,7 +253,7 @@ def _rows(x: Any, B: int, n: int) -> Array:
 
 
 @njit(cache=True)
-def _law(kind, started, q, qv_in, has_qdot, q_d, q_d_dot, q_d_ddot,  # type: ignore[no-untyped-def]
+def _law(kind, started, q, qv_in, has_qdot, q_d, q_d_dot, q_d_ddot,
          v, q_prev, Wt, f_a, f_b, K, r, rho, Lam, p, es, K1, K2, Lp, K2x2, pm1, offset,
          half_range, Mexp, alpha, x_gain, Kp, Kd, out, phi):
     """One sample of B runs of one law (kind 0 PD, 1 LSMC, 2 TSMC), run by run, each as
@@ -301,7 +303,7 @@ def _law(kind, started, q, qv_in, has_qdot, q_d, q_d_dot, q_d_ddot,  # type: ign
                 S[j] = e_dot[j] + lam
                 qr_dot[j] = q_d_dot[rb, j] + lam
                 qr_ddot[j] = q_d_ddot[rb, j] + dlam * e_dot[j]
-        for j in range(n):                     # x~ = (x - c) / h, x = [q, q_dot, q_r_dot, q_r_ddot]
+        for j in range(n):                     # x~ = (x - c) / h of [q, q_dot, q_r_dot, q_r_ddot]
             z[j] = (q[b, j] - offset[b, j]) / half_range[b, j]
             z[n + j] = (out[8, b, j] - offset[b, n + j]) / half_range[b, n + j]
             z[2 * n + j] = (qr_dot[j] - offset[b, 2 * n + j]) / half_range[b, 2 * n + j]

@@ -124,10 +124,9 @@ def demote(mode: str) -> str:
     loop's processes: ``idle`` puts them in ``SCHED_IDLE`` (they run only on an otherwise idle
     core), ``nice`` raises their nice value by 10, ``normal`` leaves them. Lowering one's own
     priority needs no permission; where the platform refuses, nothing changes and the returned
-    text, for the log, says so. A recorder beside a 1 kHz loop on 2 cores: docs/BENCHMARKS.md.
+    text, for the log, says so. ``mode``: one of :data:`DEMOTIONS` (the caller checked it). A
+    recorder beside a 1 kHz loop on 2 cores: docs/BENCHMARKS.md.
     """
-    if mode not in DEMOTIONS:
-        raise ValueError(f'scheduling must be one of {", ".join(DEMOTIONS)}, got {mode!r}')
     if mode == 'normal':
         return 'normal scheduling'
     try:

@@ -28,11 +28,12 @@ readable (``tsmc recover``).
 Parameters (config/recorder.yaml): output, overwrite, topics, run_name, controller_type, seed,
 metadata_json, split_size_mb, split_duration, compression, chunk_size, nominal_period,
 param_delay, param_timeout, urdf, derive_tf (``/tf`` derived from ``/joint_states`` and
-``/robot_description``, see tsmc_ros/io/tf.py), scheduling (``normal``, the default; ``idle``: every
-thread in SCHED_IDLE, so that the recorder takes only what a realtime 1 kHz loop leaves of the
-cores, which ``tsmc experiment --mode realtime`` and the launch file's ``mode:=realtime`` choose;
-``nice``: nice +10. Measured in docs/BENCHMARKS.md. Not in lockstep, where the loop takes what
-the cores give and an idle recorder falls behind; the loss accounting proves what it kept).
+``/robot_description``, see tsmc_ros/io/tf.py), scheduling (``normal``, the default;
+``idle``: every thread in SCHED_IDLE, so that the recorder takes only what a realtime 1 kHz loop
+leaves of the cores, which ``tsmc experiment --mode realtime`` and the launch file's
+``mode:=realtime`` choose; ``nice``: nice +10. Measured in docs/BENCHMARKS.md. Not in lockstep,
+where the loop takes what the cores give and an idle recorder falls behind; the loss accounting
+proves what it kept).
 """
 from __future__ import annotations
 

@@ -5,6 +5,8 @@
 controller type, the arm (URDF, joint names, rate) and the duration, and differ in plant
 parameters, designs and seeds (a campaign's Monte Carlo plants and design sweeps).
 """
+# mypy: disable-error-code="no-untyped-def"
+# (the Numba kernels' arguments are typed by Numba at their first call)
 from __future__ import annotations
 
 import dataclasses
@@ -142,7 +144,7 @@ def _batch(controller_type: str, duration: float, runs: Sequence[BatchRun],
 
 
 @njit(cache=True)
-def _accumulate(e, u, w, trapezoid, final, e2_sum, u2_sum, e2_prev, u2_prev,  # type: ignore[no-untyped-def]
+def _accumulate(e, u, w, trapezoid, final, e2_sum, u2_sum, e2_prev, u2_prev,
                 e_fin, u_max):
     """One sample into the running indices, as metrics.indices orders them: the trapezoid
     sums of e^2 and u^2 (weight w = (t_k - t_{k-1}) / 2, from the second sample on), max |e|

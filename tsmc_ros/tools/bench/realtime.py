@@ -121,8 +121,8 @@ def rows(reps: list[Rep], cfg: BenchConfig) -> list[Row]:
             '<= 1', lambda v: v <= 1.0, '.3f'),
         Row('4', 'SCHED_FIFO: recorder drops (recorder in SCHED_IDLE)', 'messages',
             col(lambda r: r['realtime_fifo']['rec_drops']), '0', lambda v: v == 0, '.0f'),
-        Row('4', 'lever: the recorder at normal scheduling (scheduling:=normal, as before realtime '
-            'runs chose idle): realtime deadline-miss rate', '%',
+        Row('4', 'lever: the recorder at normal scheduling (scheduling:=normal, as before '
+            'realtime runs chose idle): realtime deadline-miss rate', '%',
             col(lambda r: 100 * r['realtime_rec_normal']['miss_rate']), fmt='.3f'),
         Row('4', 'lever: the same, realtime miss rate - bare miss rate', 'pp',
             col(lambda r: 100 * (r['realtime_rec_normal']['miss_rate']

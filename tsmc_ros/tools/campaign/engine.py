@@ -196,19 +196,19 @@ def add_engine_options(ap: argparse.ArgumentParser) -> None:
 
 RUNNERS = ('batch', 'single')        # --runner: see tsmc_ros.tools.campaign.runner
 MAX_BATCH = 256          # runs per task at most (default sizing)
-# default sizing: about this many tasks per task slot. Each batched step pays a fixed ~1 ms of
-# numpy call overhead whatever the chunk's size, so fewer, larger chunks are cheaper: the
-# 1002-run Monte Carlo took 2 min 35 s with four per slot and 2 min 18 s with two, here.
+# default sizing: about this many tasks per task slot. A batched step has a fixed cost
+# whatever the chunk's size (~1 ms in numpy, measured: the 1002-run Monte Carlo took 2 min 35 s
+# with four per slot and 2 min 18 s with two; 50-100 us compiled), so fewer, larger chunks are
+# cheaper.
 TASKS_PER_WORKER = 2
 
 
-def add_runner_options(ap: argparse.ArgumentParser, default: str = 'batch') -> None:
+def add_runner_options(ap: argparse.ArgumentParser) -> None:
     """``--runner {batch,single}`` and ``--batch-size N``: the same options for campaign, tune
     and verdict (read back as ``args.runner`` and ``args.batch_size``)."""
-    ap.add_argument('--runner', choices=RUNNERS, default=default,
+    ap.add_argument('--runner', choices=RUNNERS, default='batch',
                     help='batch: each engine task simulates a chunk of runs together '
-                         '(execute_batch); single: one task per run (execute); default '
-                         f'{default}')
+                         '(execute_batch; default); single: one task per run (execute)')
     ap.add_argument('--batch-size', type=_positive_int, default=None, metavar='N',
                     help='runs per task with --runner batch (default: ceil(pending / '
                          f'({TASKS_PER_WORKER} x workers)), at most {MAX_BATCH})')

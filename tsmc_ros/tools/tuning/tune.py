@@ -16,8 +16,9 @@ Protocol (docs/TUNING.md):
 * batches: each round asks ``tune.batch`` trials of every study, evaluates all their runs in one
   engine map (``--runner batch``, the default: chunks of runs simulated together, see
   :mod:`tsmc_ros.tools.campaign.runner`; ``--runner single``: one PyBullet task per run; see
-  docs/CAMPAIGNS.md for how far their rows agree), and tells the studies in trial order. Before each batch the
-  study gets a fresh TPE sampler seeded from (``tune.sampler_seed``, controller, trials before the batch), so a batch
+  docs/CAMPAIGNS.md for how far their rows agree), and tells the studies in trial order. Before
+  each batch the study gets a fresh TPE sampler seeded from (``tune.sampler_seed``, controller,
+  trials before the batch), so a batch
   depends on the stored history alone: a rerun and a run resumed after a client died during an
   evaluation ask the same parameters as an uninterrupted run, whatever the engine and the
   worker count (a client killed in the milliseconds while it tells a batch leaves that batch
@@ -302,8 +303,6 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument('--controllers', help='comma-separated subset of the spec controllers')
     ap.add_argument('--quiet', action='store_true', help='no progress bar')
     add_engine_options(ap)
-    # single by default: a round holds only batch x plants runs per law (16 in tune.yaml), too
-    # few for a batch to pay (measured: the shipped tuning was no faster batched)
     add_runner_options(ap)
     ap.add_argument('--storage', help='Optuna storage URL (default sqlite:///DIR/study.sqlite)')
     return ap.parse_args(argv)
