@@ -21,3 +21,5 @@ tsmc_recorder:
     derive_tf: true        # write /tf (from /joint_states), /tf_static and /robot_description
     scheduling: normal     # normal | idle (SCHED_IDLE: runs on what a realtime loop leaves of the
                            # cores; tsmc experiment and the launch file pick it in realtime) | nice
+    intake: tap            # tap (a 10 ms batch taken from the subscriptions, no callback per
+                           # message: the cheaper) | callbacks (one executor callback per message)

@@ -336,6 +336,7 @@ BAD_PARAMETERS: list[tuple[str, list[str], str]] = [
     ('controller', ['sched_priority:=-3'], 'sched_priority'),
     ('controller', ['gc_freeze:=maybe'], 'gc_freeze'),
     ('recorder', ['scheduling:=fifo'], 'scheduling'),
+    ('recorder', ['intake:=poll'], 'intake'),
     ('recorder', ["metadata_json:='not json'"], 'metadata_json'),
     ('recorder', ['metadata_json:={broken'], 'metadata_json'),      # not even YAML: rcl refuses
     ('controller', ['gains.K:=[0.4'], 'gains.K'),                   # idem, in another node

@@ -46,6 +46,15 @@ EXPECTED_ROWS = [
     ('4', 'realtime miss rate - bare miss rate'),
     ('4', 'SCHED_FIFO: realtime miss rate - bare miss rate'),
     ('4', 'SCHED_FIFO: recorder drops (recorder in SCHED_IDLE)'),
+    ('4', 'realtime, composed (tsmc composed: driver and controller in one process) + '
+          'recorder: deadline-miss rate'),
+    ('4', 'realtime composed miss rate - bare miss rate'),
+    ('4', 'realtime composed: recorder drops'),
+    ('4', 'realtime composed: recorder CPU (share of one core)'),
+    ('4', 'lever: the recorder taking each message in an executor callback '
+          '(intake:=callbacks, as before the tap): realtime deadline-miss rate'),
+    ('4', 'lever: the same, realtime miss rate - bare miss rate (callbacks)'),
+    ('4', 'lever: the same, recorder CPU (share of one core, callbacks)'),
     ('4', 'lever: the recorder at normal scheduling (scheduling:=normal, as before realtime '
           'runs chose idle): realtime deadline-miss rate'),
     ('4', 'lever: the same, realtime miss rate - bare miss rate'),
@@ -75,11 +84,14 @@ MEMORY = ['ping-pong (cdr): ping', 'ping-pong (cdr): pong', 'ping-pong (msg): pi
           'realtime: sim_driver',
           'realtime: controller', 'realtime: recorder', 'metrics', 'bare deadline loop',
           'realtime SCHED_FIFO 20: sim_driver', 'realtime SCHED_FIFO 20: controller',
-          'bare deadline loop, SCHED_FIFO 20', 'close cost (recorder close, metrics)']
+          'bare deadline loop, SCHED_FIFO 20', 'close cost (recorder close, metrics)',
+          'realtime, composed: driver + controller', 'realtime, composed: recorder']
 TARGETED = {'lockstep / ping-pong ceiling', 'lockstep, composed: real-time factor',
             'in-process backend: real-time factor', 'realtime miss rate - bare miss rate',
             'in-process, PUMA 560 / 3-joint arm: cost per step',
             'recorder: drops (all package topics, 1 kHz)',
+            'recorder: CPU share of one core', 'realtime composed miss rate - bare miss rate',
+            'realtime composed: recorder drops',
             'SCHED_FIFO: realtime miss rate - bare miss rate',
             'SCHED_FIFO: recorder drops (recorder in SCHED_IDLE)',
             'tsmc loop.step (filter + law + update) median',

@@ -153,6 +153,12 @@ def test_round_trip_and_sigint(tmp_path: Path, ros_env: dict[str, str], ros_cont
     assert meta['controller_type'] == 'tsmc' and meta['seed'] == '7'
     assert meta['experiment'] == 'unit' and meta['package_version']
     # a thread started after the demotion inherited it (checked above): the count is of before
+    # the tap (the default): each message's log time is its reception stamp, in order
+    assert meta['recorder_intake'] == 'tap'
+    with open(bag.bag_files(out)[0], 'rb') as f:
+        logs = [m.log_time for _, _, m in make_reader(f).iter_messages(
+            topics=[topics.JOINT_STATES], log_time_order=False)]
+    assert len(logs) == n and logs == sorted(logs) and len(set(logs)) == n
     sched = meta['recorder_scheduling'].split()
     assert sched[:2] == ['SCHED_IDLE', 'for'] and 1 < int(sched[2]) <= len(tids)
     drops = json.loads(meta['drops'])
@@ -180,7 +186,9 @@ def test_sigterm_during_recording_loses_nothing_received(tmp_path: Path, ros_env
                                                          ros_context: Any) -> None:
     out = tmp_path / 'term'
     seen_before = {'n': 0}
-    with recording(out, ros_env, ros_context, '-p', 'compression:=lz4') as (rec, _, pub):
+    # the per-message executor callbacks here (the default tap: test_round_trip_and_sigint)
+    with recording(out, ros_env, ros_context, '-p', 'compression:=lz4',
+                   '-p', 'intake:=callbacks') as (rec, _, pub):
         def stop(i: int) -> bool:
             # signal mid-stream, once the recorder has reported receiving messages
             c = pub.counts.get(f'count {topics.JOINT_STATES}', 0)
@@ -198,6 +206,7 @@ def test_sigterm_during_recording_loses_nothing_received(tmp_path: Path, ros_env
     assert len(msgs) <= sent
     assert json.loads(yaml_meta(out)['received'])[topics.JOINT_STATES] == len(msgs)
     assert yaml_meta(out)['recorder_scheduling'] == 'normal scheduling'     # the default
+    assert yaml_meta(out)['recorder_intake'] == 'callbacks'
 
 
 def test_refuses_to_overwrite(tmp_path: Path, ros_env: dict[str, str]) -> None:

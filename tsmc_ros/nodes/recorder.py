@@ -1,7 +1,12 @@
 """``tsmc recorder`` / ``ros2 run tsmc_ros recorder``: record topics into a rosbag2 MCAP bag.
 
 Subscriptions are ``raw=True``: the serialized CDR bytes are written as received (no
-deserialize/serialize round trip). A topic's MCAP channel is created at its first message, when
+deserialize/serialize round trip). The intake (parameter ``intake``) is a *tap* by default: the
+subscriptions belong to a hidden node (``_tsmc_recorder_tap``) that no executor spins, so a
+message costs the recorder no executor callback; a 10 ms timer takes what each subscription's
+history holds (depth ``topics.DEPTH_REPAIR``), orders the batch by reception time and writes it,
+log time = the middleware's reception stamp. With ``intake: callbacks`` each message is one
+executor callback (log time = the callback's clock), as before; ``tsmc bench`` measures both. A topic's MCAP channel is created at its first message, when
 the publishers are known, with their offered QoS (as rosbag2 does on discovery); topics that never
 publish get a channel at close, so ``metadata.yaml`` and the MCAP channels always agree.
 
@@ -98,7 +103,9 @@ ANNOUNCED = 'published '        # /diagnostics key prefix: ``published <topic>``
 PARAMETERS = ('output', 'overwrite', 'topics', 'run_name', 'controller_type', 'seed',
               'metadata_json', 'split_size_mb', 'split_duration', 'compression', 'chunk_size',
               'nominal_period', 'param_delay', 'param_timeout', 'arm', 'urdf', 'derive_tf',
-              'scheduling')
+              'scheduling', 'intake')
+INTAKES = ('tap', 'callbacks')
+TAP_PERIOD_S = 0.010     # the tap's batch: ~80 messages at 8 topics x 1 kHz, far below the depth
 _TWO = inspect.Signature([inspect.Parameter(n, inspect.Parameter.POSITIONAL_ONLY)
                           for n in ('msg', 'info')])
 
@@ -159,6 +166,9 @@ class Recorder(Node):
         if self.scheduling not in DEMOTIONS:
             raise TsmcError(f'scheduling must be one of {", ".join(DEMOTIONS)}, got '
                             f'{self.scheduling!r}')
+        self.intake = str(g('intake').value)
+        if self.intake not in INTAKES:
+            raise TsmcError(f'intake must be one of {", ".join(INTAKES)}, got {self.intake!r}')
         self.period_ns = int(round(g('nominal_period').value * 1e9))
         self.param_timeout = float(g('param_timeout').value)
         names = list(g('topics').value or topics.PACKAGE_TOPICS)     # [] = all of the package's
@@ -187,7 +197,7 @@ class Recorder(Node):
         self.meta: dict[str, Any] = {
             'controller_type': g('controller_type').value, 'run_name': g('run_name').value,
             'seed': int(g('seed').value), 'package_version': tsmc_ros.__version__,
-            'recorder': 'tsmc_ros.nodes.recorder', **extra}
+            'recorder': 'tsmc_ros.nodes.recorder', 'recorder_intake': self.intake, **extra}
         self.params: dict[str, dict[str, Any]] = {}
         self._pending: dict[str, dict[str, Any]] = {}
         self._param_deadline = 0.0
@@ -199,13 +209,26 @@ class Recorder(Node):
         self.announced_topics: set[str] = set()   # some node announced its count (even 0)
         self.max_matched: dict[str, int] = {t: 0 for t in self.types}
         self.ledger = LossLedger(self.period_ns)
-        self.subs = []
-        for t, ty in self.types.items():
+        self.subs: list[Any] = []
+        self._handlers = [self._make_handler(t) for t in self.types]
+        # tap: the subscriptions' node is never spun (their callbacks never run); their
+        # message-lost events move to this node, whose executor runs them
+        self._tap = Node('_' + self.get_name() + '_tap', namespace=self.get_namespace(),
+                         start_parameter_services=False, enable_rosout=False) \
+            if self.intake == 'tap' else None
+        for t, ty, handle in zip(self.types, self.types.values(), self._handlers):
             qos = self._subscription_qos(t)
-            cb = self._make_cb(t)
             ev = SubscriptionEventCallbacks(message_lost=self._lost_cb(t))
-            self.subs.append(self.create_subscription(message_class(ty, t), t, cb, qos, raw=True,
-                                                      event_callbacks=ev))
+            owner = self._tap or self
+            sub = owner.create_subscription(message_class(ty, t), t, self._callback(handle),
+                                            qos, raw=True, event_callbacks=ev)
+            if self._tap is not None:
+                for h in sub.event_handlers:
+                    self._tap.remove_waitable(h)
+                    self.add_waitable(h)
+            self.subs.append(sub)
+        if self._tap is not None:
+            self.create_timer(TAP_PERIOD_S, self.take)
         # Publishers present now have an unrecorded past; one appearing later must be recorded
         # from its first message (its head counts as loss otherwise).
         self._known = {t: {bytes(p.endpoint_gid) for p in self.get_publishers_info_by_topic(t)}
@@ -253,7 +276,8 @@ class Recorder(Node):
                 if p.node_name != self.get_name()]
 
     # -- messages ---------------------------------------------------------------------------
-    def _make_cb(self, topic: str) -> Any:
+    def _make_handler(self, topic: str) -> Any:
+        """``handle(data, info, log_time)``: write one message and account for it."""
         w = self.writer
         is_js = topic == topics.JOINT_STATES
         is_diag = topic == topics.DIAGNOSTICS
@@ -264,11 +288,7 @@ class Recorder(Node):
         ledger = self.ledger
         last_source = self.last_source_ns
 
-        def cb(*args: Any) -> None:
-            # (msg, info): rclpy's EventsExecutor (7.1.x) hands a message-info callback one
-            # (msg, info) tuple, the other executors two arguments.
-            data, info = args[0] if len(args) == 1 else args
-            now = time.time_ns()
+        def handle(data: bytes, info: dict[str, Any], now: int) -> None:
             if topic not in w.topics:
                 w.add_topic(topic, types[topic], self._offered(topic))
             w.write(topic, data, now)
@@ -293,8 +313,51 @@ class Recorder(Node):
                         self.last_js = s
                     if to_tf is not None:
                         to_tf(data, now)
+        return handle
+
+    @staticmethod
+    def _callback(handle: Any) -> Any:
+        """The executor callback of ``intake: callbacks`` (never called in a tap)."""
+        def cb(*args: Any) -> None:
+            # (msg, info): rclpy's EventsExecutor (7.1.x) hands a message-info callback one
+            # (msg, info) tuple, the other executors two arguments.
+            data, info = args[0] if len(args) == 1 else args
+            handle(data, info, time.time_ns())
         cb.__signature__ = _TWO     # type: ignore[attr-defined]  # rclpy: pass message info
         return cb
+
+    def take(self) -> int:
+        """The tap: take every message the subscriptions hold, write them in reception order
+        (a stable sort: each topic keeps its own order); the number taken."""
+        batch: list[tuple[int, int, bytes, dict[str, Any]]] = []
+        for i, sub in enumerate(self.subs):
+            if sub is None:
+                continue
+            h, ty = sub.handle, sub.msg_type
+            with h:
+                while (r := h.take_message(ty, True)) is not None:
+                    batch.append((r[1]['received_timestamp'], i, r[0], r[1]))
+        if len(batch) > 1:
+            batch.sort(key=_first)
+        handlers = self._handlers
+        for now, i, data, info in batch:
+            handlers[i](data, info, now or time.time_ns())
+        return len(batch)
+
+    def _destroy(self, i: int) -> None:
+        """Stop subscription ``i``, after writing what its history still holds (a tap)."""
+        sub = self.subs[i]
+        if sub is None:
+            return
+        if self._tap is not None:
+            self.take()
+            for h in sub.event_handlers:    # back home, where destroy_subscription looks
+                self.remove_waitable(h)
+                self._tap.add_waitable(h)
+            self._tap.destroy_subscription(sub)
+        else:
+            self.destroy_subscription(sub)
+        self.subs[i] = None
 
     def _label(self, stream: Stream) -> None:
         """A new publisher stream: which node, and was it there before recording began?"""
@@ -480,10 +543,7 @@ class Recorder(Node):
         for stage in stages:
             for t in stage:
                 if t in self.types:
-                    i = list(self.types).index(t)
-                    if self.subs[i] is not None:
-                        self.destroy_subscription(self.subs[i])
-                        self.subs[i] = None
+                    self._destroy(list(self.types).index(t))
             if executor is None:
                 continue
             if stage[0] == topics.CURRENT_CMD:
@@ -496,10 +556,18 @@ class Recorder(Node):
             while (any(0 <= st[t].last < goal for t in behind if t in self.types)
                    and time.monotonic() < end):
                 executor.spin_once(timeout_sec=0.01)
-        for s in self.subs:
-            if s is not None:
-                self.destroy_subscription(s)
+        for i in range(len(self.subs)):
+            self._destroy(i)
         self.subs = []
+        if self._tap is not None:
+            self._tap.destroy_node()
+            self._tap = None
+
+    def destroy_node(self) -> None:
+        if self._tap is not None:
+            self._tap.destroy_node()
+            self._tap = None
+        super().destroy_node()
 
     def close(self) -> None:
         """Write the metadata and finish the bag."""
@@ -525,6 +593,10 @@ class Recorder(Node):
         })
         self.writer.set_custom(self.meta)
         self.writer.close()
+
+
+def _first(item: tuple[int, int, bytes, dict[str, Any]]) -> int:
+    return item[0]
 
 
 def _read_urdf(urdf: str, arm: str = DEFAULT_ARM) -> str:

@@ -14,11 +14,13 @@ from tsmc_ros.tools.bench.stats import Rep, Row, column, jitter_us
 
 
 def measure(runner: Runner, r: int, priority: int = 0, scheduling: str = '',
-            gc_freeze: bool = True) -> dict[str, Any]:
+            gc_freeze: bool = True, intake: str = '', composed: bool = False) -> dict[str, Any]:
     """Driver (realtime), controller and recorder; ``priority`` > 0: driver and controller
     with ``sched_priority:=priority``; ``scheduling``: the recorder's (empty: what a realtime
     run gives it, idle, as tsmc experiment does; ``normal``: the lever's row, as before);
-    ``gc_freeze`` False: driver and controller without it (the other lever's row)."""
+    ``gc_freeze`` False: driver and controller without it (the other lever's row);
+    ``intake``: the recorder's (empty: its default, the tap; ``callbacks``: a lever's row);
+    ``composed``: driver and controller in one process (``tsmc composed``)."""
     from tsmc_ros.nodes.node_cli import recorder_scheduling
     from tsmc_ros.nodes.recorder import READY_TEXT
 
@@ -35,28 +37,43 @@ def measure(runner: Runner, r: int, priority: int = 0, scheduling: str = '',
     if not gc_freeze:
         bag, res = bag.with_name(f'{bag.name}_gc'), res.with_name(f'{res.stem}_gc.json')
         label += ', no gc_freeze'
+    if intake:
+        bag = bag.with_name(f'{bag.name}_{intake}')
+        res = res.with_name(f'{res.stem}_{intake}.json')
+        label += f', recorder intake {intake}'
+    if composed:
+        bag, res = bag.with_name(f'{bag.name}_composed'), res.with_name(f'{res.stem}_composed.json')
+        label += ', composed'
     rec = runner.start('recorder', ['recorder', '--ros-args', '-p', f'output:={bag}',
                                     '-p', 'overwrite:=true', '-p', 'run_name:=bench',
                                     '-p', 'controller_type:=tsmc',
-                                    '-p', f'scheduling:={scheduling}'])
+                                    '-p', f'scheduling:={scheduling}',
+                                    *(['-p', f'intake:={intake}'] if intake else [])])
     ctrl = drv = None
     samples: list[tuple[float, float, float, float]] = []   # wall, cpu rec, ctrl, drv
     try:
         wait_line(rec, READY_TEXT.split('{')[0].strip(), 60.0)
-        ctrl = runner.start('controller', ['controller', *ctrl_args(), *prio])
-        # The driver only waits for its own peers; give the recorder time to match the
-        # controller's publishers too, so the first commands are recorded.
-        wait_line(ctrl, 'active: answering', 60.0)
-        time.sleep(1.0)
-        drv = runner.role('sim_driver', 'driver', res, '--', *driver_params(
-            'realtime', cfg.realtime_duration, 2), *prio)
+        if composed:
+            # the controller's publishers appear with the process: the driver waits for the
+            # recorder's and the controller's subscriptions, the recorder may match later
+            drv = runner.role('composed', 'composed', res, '--', '--controller-args',
+                              *ctrl_args(), *prio, '--driver-args', *driver_params(
+                                  'realtime', cfg.realtime_duration, 2), *prio)
+        else:
+            ctrl = runner.start('controller', ['controller', *ctrl_args(), *prio])
+            # The driver only waits for its own peers; give the recorder time to match the
+            # controller's publishers too, so the first commands are recorded.
+            wait_line(ctrl, 'active: answering', 60.0)
+            time.sleep(1.0)
+            drv = runner.role('sim_driver', 'driver', res, '--', *driver_params(
+                'realtime', cfg.realtime_duration, 2), *prio)
         end = time.monotonic() + cfg.realtime_duration + 120.0
         while drv.alive():
             if time.monotonic() > end:
                 raise BenchError(f'realtime run overran; driver log:\n{drv.tail()}')
             if 'realtime at' in drv.text() or samples:
-                samples.append((time.monotonic(), rec.cpu_now(), ctrl.cpu_now(),
-                                drv.cpu_now()))
+                samples.append((time.monotonic(), rec.cpu_now(),
+                                ctrl.cpu_now() if ctrl is not None else 0.0, drv.cpu_now()))
             time.sleep(0.25)
         check(drv, 'realtime sim_driver')
         time.sleep(0.3)
@@ -65,12 +82,13 @@ def measure(runner: Runner, r: int, priority: int = 0, scheduling: str = '',
             ctrl.stop()
         rec.stop()
     check(rec, 'recorder')
-    runner.record_mem(drv, f'{label}: sim_driver')
-    runner.record_mem(ctrl, f'{label}: controller')
+    runner.record_mem(drv, f'{label}: {"driver + controller" if composed else "sim_driver"}')
+    if ctrl is not None:
+        runner.record_mem(ctrl, f'{label}: controller')
     runner.record_mem(rec, f'{label}: recorder')
     d = driver_result(res)
-    d['fifo_applied'] = float('SCHED_FIFO priority' in drv.text()
-                              and 'SCHED_FIFO priority' in ctrl.text())
+    d['fifo_applied'] = float('SCHED_FIFO priority' in drv.text() and (
+        ctrl is None or 'SCHED_FIFO priority' in ctrl.text()))
     d['jitter'] = jitter_us(d['k'], d['t'])
     steps = max(d['counts'].get('steps', 0), 1)
     d['miss_rate'] = d['counts'].get('deadline_misses', 0) / steps
@@ -129,6 +147,25 @@ def rows(reps: list[Rep], cfg: BenchConfig) -> list[Row]:
                                  - r['bare']['miss_rate'])), fmt='.3f'),
         Row('4', 'lever: the same, recorder CPU (share of one core)', '%',
             col(lambda r: 100 * r['realtime_rec_normal']['cpu_share']['recorder']), fmt='.1f'),
+        Row('4', 'realtime, composed (tsmc composed: driver and controller in one process) + '
+            'recorder: deadline-miss rate', '%',
+            col(lambda r: 100 * r['realtime_composed']['miss_rate']), fmt='.3f'),
+        Row('4', 'realtime composed miss rate - bare miss rate', 'pp',
+            col(lambda r: 100 * (r['realtime_composed']['miss_rate'] - r['bare']['miss_rate'])),
+            '<= 0.5', lambda v: v <= 0.5, '.3f'),
+        Row('4', 'realtime composed: recorder drops', 'messages',
+            col(lambda r: r['realtime_composed']['rec_drops']), '0', lambda v: v == 0, '.0f'),
+        Row('4', 'realtime composed: recorder CPU (share of one core)', '%',
+            col(lambda r: 100 * r['realtime_composed']['cpu_share']['recorder']), fmt='.1f'),
+        Row('4', 'lever: the recorder taking each message in an executor callback '
+            '(intake:=callbacks, as before the tap): realtime deadline-miss rate', '%',
+            col(lambda r: 100 * r['realtime_rec_callbacks']['miss_rate']), fmt='.3f'),
+        Row('4', 'lever: the same, realtime miss rate - bare miss rate (callbacks)', 'pp',
+            col(lambda r: 100 * (r['realtime_rec_callbacks']['miss_rate']
+                                 - r['bare']['miss_rate'])), fmt='.3f'),
+        Row('4', 'lever: the same, recorder CPU (share of one core, callbacks)', '%',
+            col(lambda r: 100 * r['realtime_rec_callbacks']['cpu_share']['recorder']),
+            fmt='.1f'),
         Row('4', 'realtime: driver overruns (samples it sent late itself: its own stalls)', '',
             col(lambda r: r['realtime']['counts'].get('overruns', 0)), fmt='.0f'),
         Row('4', 'lever: driver and controller with gc_freeze:=false: realtime deadline-miss '
