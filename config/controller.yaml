@@ -27,3 +27,5 @@ tsmc_controller:
                                     # (needs root or CAP_SYS_NICE); 0 = normal scheduling
     gc_freeze: true                 # the startup objects frozen out of the garbage
                                     # collector before the loop (no ~20 ms full collection mid-run)
+    timer_slack_ns: 0               # ns a timed wait of the process may oversleep; 0 = leave
+                                    # the platform's (Linux: 50000); 1 measured no better here

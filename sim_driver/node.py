@@ -49,8 +49,9 @@ from tsmc_ros.io.arm import DEFAULT_ARM
 from tsmc_ros.io.config import (DDS_PROFILE_VARS, dds_profile_is_the_packages, default_field,
                                 node_defaults)
 from tsmc_ros.errors import MessageError, ParameterError, PlantDivergedError, TsmcError
-from tsmc_ros.nodes.node_cli import (MATCHED, init_rclpy, flush_publishers, parse_node_args,
-                                     freeze_gc, reliable_qos, set_realtime_priority, teardown,
+from tsmc_ros.nodes.node_cli import (MATCHED, MAX_TIMER_SLACK_NS, init_rclpy, flush_publishers,
+                                     parse_node_args, freeze_gc, reliable_qos,
+                                     set_realtime_priority, set_timer_slack, teardown,
                                      wait_matched_subscribers)
 
 MODES = ('lockstep', 'realtime')
@@ -90,6 +91,7 @@ class DriverParams:
     diagnostics_period: float = _default('diagnostics_period')  # wall s
     sched_priority: int = _default('sched_priority')    # SCHED_FIFO 1-99; 0 = normal
     gc_freeze: bool = _default('gc_freeze')             # startup objects out of the collector
+    timer_slack_ns: int = _default('timer_slack_ns')    # timed waits oversleep <= this; 0 = OS's
     tf_rate: float = _default('tf_rate')                # Hz of /tf where tf2_msgs imports
 
     def __post_init__(self) -> None:
@@ -114,6 +116,10 @@ class DriverParams:
                                  f'got {self.deadline}')
         if not isinstance(self.gc_freeze, bool):
             raise ParameterError(f'gc_freeze must be true or false, got {self.gc_freeze!r}')
+        if isinstance(self.timer_slack_ns, bool) or not isinstance(self.timer_slack_ns, int) \
+                or not 0 <= self.timer_slack_ns <= MAX_TIMER_SLACK_NS:
+            raise ParameterError(f'timer_slack_ns must be an integer 0-{MAX_TIMER_SLACK_NS} '
+                                 f'(ns; 0 = the platform default), got {self.timer_slack_ns!r}')
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> 'DriverParams':
@@ -635,6 +641,7 @@ def main(argv: list[str] | None = None) -> int:
         ex.add_node(node)
         node.get_logger().info(set_realtime_priority(node.dp.sched_priority))
         node.get_logger().info(freeze_gc(node.dp.gc_freeze))
+        node.get_logger().info(set_timer_slack(node.dp.timer_slack_ns))
         return node.run(ex)
     finally:
         teardown(ex, node)

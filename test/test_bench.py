@@ -60,6 +60,9 @@ EXPECTED_ROWS = [
     ('4', 'lever: the same, realtime miss rate - bare miss rate'),
     ('4', 'lever: the same, recorder CPU (share of one core)'),
     ('4', 'realtime: driver overruns (samples it sent late itself: its own stalls)'),
+    ('4', 'lever: driver and controller with timer_slack_ns:=1 (Linux: 50 us): realtime '
+          'deadline-miss rate'),
+    ('4', 'lever: the same, realtime miss rate - bare miss rate (timer slack)'),
     ('4', 'lever: driver and controller with gc_freeze:=false: realtime deadline-miss rate'),
     ('4', 'lever: the same, driver overruns'),
     ('5', 'recorder: drops (all package topics, 1 kHz)'),

@@ -2,6 +2,8 @@
 and this test process plays a scripted driver (lockstep: publish sample k, wait for command k)."""
 from __future__ import annotations
 
+import os
+import re
 import signal
 import subprocess
 import time
@@ -455,16 +457,24 @@ def test_sigterm_exits_zero(ros_env: dict[str, str], tmp_path: Path) -> None:
     with open(tmp_path / 'log', 'w') as f:
         p = subprocess.Popen(tsmc_cmd('controller', '--ros-args', '--params-file',
                                       str(Path(__file__).parent.parent / 'config' /
-                                          'controller.yaml')),
+                                          'controller.yaml'), '-p', 'timer_slack_ns:=1'),
                              env=ros_env, stdout=f, stderr=subprocess.STDOUT)
         end = time.monotonic() + 30
-        while 'active' not in (tmp_path / 'log').read_text():
+        while 'timer slack' not in (tmp_path / 'log').read_text():    # after 'active'
             assert time.monotonic() < end and p.poll() is None, (tmp_path / 'log').read_text()
             time.sleep(0.05)
+        # timer_slack_ns:=1 on every thread, the middleware's too (Linux: 50000)
+        slack = set()
+        for t in os.listdir(f'/proc/{p.pid}/task'):
+            try:
+                slack.add(int(open(f'/proc/{t}/timerslack_ns').read()))
+            except FileNotFoundError:       # a thread that ended meanwhile
+                pass
         p.send_signal(signal.SIGTERM)
         assert p.wait(timeout=15) == 0
     text = (tmp_path / 'log').read_text()
     assert 'Traceback' not in text and 'not every subscriber' not in text, text
+    assert slack == {1} and re.search(r'timer slack 1 ns for \d+ threads', text), (slack, text)
 
 
 def test_topic_reference_with_sim_time(rig_factory: Callable[..., Rig]) -> None:

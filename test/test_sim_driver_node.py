@@ -3,6 +3,7 @@ process is the controller. DDS on loopback, one domain per test (conftest)."""
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import time
@@ -334,7 +335,7 @@ def test_pause_reset_and_sigint(ros_context: Any, ros_env: dict[str, str]) -> No
 def test_realtime_without_controller_and_sigterm(ros_context: Any, ros_env: dict[str, str]) -> None:
     c = Controller(ros_context, lambda k: [])
     proc = driver(ros_env, 'mode:=realtime', 'wait_for_subscribers:=0', 'publish_velocity:=true',
-                  'sched_priority:=5')
+                  'sched_priority:=5', 'timer_slack_ns:=1')
     try:
         c.spin_for(30.0, lambda: len(c.js) >= 200)
         assert len(c.js) >= 200
@@ -343,11 +344,21 @@ def test_realtime_without_controller_and_sigterm(ros_context: Any, ros_env: dict
         tids = [int(t) for t in os.listdir(f'/proc/{proc.pid}/task')]
         policies = {os.sched_getscheduler(t) for t in tids}
         prios = {os.sched_getparam(t).sched_priority for t in tids}
+        slack = set()
+        for t in tids:
+            try:
+                slack.add(int(open(f'/proc/{t}/timerslack_ns').read()))
+            except FileNotFoundError:       # a thread that ended meanwhile
+                pass
         out = c.stop(proc, signal.SIGTERM)
     finally:
         c.close(proc)
     assert proc.returncode == 0, out
     assert 'startup objects frozen out of the collector' in out     # gc_freeze: true (default)
+    # timer_slack_ns 1 was set on every thread; a SCHED_FIFO thread has none
+    # (the kernel reports 0), a thread of the normal class keeps the 1 ns
+    assert re.search(r'timer slack 1 ns for \d+ threads', out), out
+    assert slack == ({0} if 'SCHED_FIFO priority 5 for' in out else {1}), (slack, out)
     if 'SCHED_FIFO priority 5 for' in out:
         assert policies == {os.SCHED_FIFO} and prios == {5} and len(tids) >= 4, (policies, prios)
     else:

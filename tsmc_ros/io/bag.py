@@ -294,13 +294,13 @@ class BagWriter:
 
     # -- files ---------------------------------------------------------------------------------
     def _open_file(self) -> None:
-        from mcap.writer import CompressionType, Writer
+        from tsmc_ros.io.mcap_writer import McapWriter
 
-        comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
-                'none': CompressionType.NONE}[self.options.compression]
+        comp = {'zstd': 'zstd', 'lz4': 'lz4', 'none': ''}[self.options.compression]
         f = _File(self.path / f'{self.path.name}_{len(self.files)}.mcap')
         self._stream = open(f.path, 'wb')
-        self._writer = Writer(self._stream, chunk_size=self.options.chunk_size, compression=comp)
+        self._writer = McapWriter(self._stream, chunk_size=self.options.chunk_size,
+                                  compression=comp)
         self._writer.start(profile=PROFILE, library='tsmc_ros')
         self.files.append(f)
         self._schemas = {}

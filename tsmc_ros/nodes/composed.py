@@ -23,7 +23,8 @@ from rclpy.lifecycle import TransitionCallbackReturn
 from sim_driver.node import SimDriver
 from tsmc_ros.nodes.controller import ControllerNode
 from tsmc_ros.errors import TsmcError
-from tsmc_ros.nodes.node_cli import freeze_gc, init_rclpy, set_realtime_priority, teardown
+from tsmc_ros.nodes.node_cli import (freeze_gc, init_rclpy, set_realtime_priority,
+                                     set_timer_slack, teardown)
 
 USAGE = ('usage: tsmc composed [--controller-args ARGS ...] [--driver-args ARGS ...]\n'
          '  ARGS are ROS arguments for that node (--ros-args -p name:=value --params-file F)')
@@ -76,6 +77,9 @@ def main(argv: list[str] | None = None) -> int:
         driver.get_logger().info(set_realtime_priority(max(driver.dp.sched_priority,
                                                            ctrl.p.sched_priority)))
         driver.get_logger().info(freeze_gc(driver.dp.gc_freeze and ctrl.p.gc_freeze))
+        # the tighter of the two (0, the platform's 50 us, only if both ask for it)
+        slack = [s for s in (driver.dp.timer_slack_ns, ctrl.p.timer_slack_ns) if s]
+        driver.get_logger().info(set_timer_slack(min(slack) if slack else 0))
         rc = driver.run(ex)      # ends with the driver's flush and final announcement
         # Then the controller's: its writers must deliver the run's tail before they go away.
         ctrl.flush_on_exit()

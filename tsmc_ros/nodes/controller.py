@@ -52,7 +52,8 @@ from tsmc_ros.core.trajectory import (REFERENCE_MODES, ReferenceManager, Traject
 from tsmc_ros.errors import MessageError, ParameterError, TrajectoryError
 from tsmc_ros.nodes.node_cli import (MATCHED, init_rclpy, FLUSH_TIMEOUT_S, StopFlag, flush_publishers,
                                      freeze_gc, parse_node_args, reliable_qos,
-                                     set_realtime_priority, teardown)
+                                     set_realtime_priority, set_timer_slack, teardown,
+                                     MAX_TIMER_SLACK_NS)
 
 VELOCITY_SOURCES: tuple[str, ...] = ('filter', 'message')
 # Keys that belong to the control law: an override under these prefixes that the law does not
@@ -80,6 +81,7 @@ class NodeParams:
     diagnostics_period: float
     sched_priority: int
     gc_freeze: bool
+    timer_slack_ns: int                    # timed waits oversleep <= this (ns); 0 = the OS's
     arm: str                               # whose joint names, reference and designs apply
 
     def __post_init__(self) -> None:
@@ -102,6 +104,10 @@ class NodeParams:
                                  'scheduling) or a SCHED_FIFO priority 1-99')
         if not isinstance(self.gc_freeze, bool):
             raise ParameterError(f'gc_freeze = {self.gc_freeze!r}: true or false')
+        if isinstance(self.timer_slack_ns, bool) or not isinstance(self.timer_slack_ns, int) \
+                or not 0 <= self.timer_slack_ns <= MAX_TIMER_SLACK_NS:
+            raise ParameterError(f'timer_slack_ns = {self.timer_slack_ns!r}: an integer '
+                                 f'0-{MAX_TIMER_SLACK_NS} (ns; 0 = the platform default)')
         if not self.joint_names or len(set(self.joint_names)) != len(self.joint_names) or \
                 not all(isinstance(j, str) and j for j in self.joint_names):
             raise ParameterError(f'joint_names = {list(self.joint_names)!r}: must be distinct, '
@@ -559,6 +565,7 @@ def main(argv: list[str] | None = None) -> int:
         executor.add_node(node)
         node.get_logger().info(set_realtime_priority(node.p.sched_priority))
         node.get_logger().info(freeze_gc(node.p.gc_freeze))
+        node.get_logger().info(set_timer_slack(node.p.timer_slack_ns))
         try:
             # spin_once in a loop, not spin(): EventsExecutor.spin() in rclpy 7.1.6 does not
             # return when SIGINT/SIGTERM shut the context down; spin_once raises then.

@@ -12,6 +12,7 @@ import os
 import re
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable
 from importlib import import_module
@@ -104,6 +105,38 @@ def freeze_gc(enabled: bool) -> str:
     gc.collect()
     gc.freeze()
     return f'gc: {gc.get_freeze_count()} startup objects frozen out of the collector'
+
+
+#: Linux's own timer slack of a thread (ns): what a timed wait may oversleep by, in the
+#: kernel's interest of grouping wake-ups.
+DEFAULT_TIMER_SLACK_NS = 50_000
+MAX_TIMER_SLACK_NS = 10**9      # a bound for the parameter check: one second
+_PR_SET_TIMERSLACK = 29
+
+
+def set_timer_slack(ns: int) -> str:
+    """Let every timed wait of every thread of this process (the executor's, the middleware's;
+    later threads inherit it) oversleep by at most ``ns`` instead of Linux's 50 us: a 1 kHz
+    loop sleeps to a deadline and spins the executor with a timeout every sample, and each
+    such wait otherwise ends up to 50 us late. ``ns`` 0 leaves the platform's default. No
+    permission is needed for one's own threads (/proc/<tid>/timerslack_ns; this
+    thread by prctl); where the platform refuses, the returned text, for the log, says so.
+    Measured: docs/BENCHMARKS.md, item 4."""
+    if ns == 0:
+        return 'timer slack: the platform default (timer_slack_ns 0)'
+    try:
+        import ctypes
+        if ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_TIMERSLACK, ns, 0, 0, 0) != 0:
+            raise OSError(ctypes.get_errno(), os.strerror(ctypes.get_errno()))
+
+        def one(tid: int) -> None:
+            if tid and tid != threading.get_native_id():
+                with open(f'/proc/{tid}/timerslack_ns', 'w') as f:   # no per-task file
+                    f.write(str(ns))
+        tids = _each_thread(one)
+    except (AttributeError, OSError) as exc:
+        return f'timer slack {ns} ns not applied ({exc}); the platform default applies'
+    return f'timer slack {ns} ns for {len(tids)} threads'
 
 
 #: The recorder's ``scheduling`` choices (:func:`demote`).

@@ -105,6 +105,7 @@ PARAMETERS = ('output', 'overwrite', 'topics', 'run_name', 'controller_type', 's
               'nominal_period', 'param_delay', 'param_timeout', 'arm', 'urdf', 'derive_tf',
               'scheduling', 'intake')
 INTAKES = ('tap', 'callbacks')
+# the tap's period: measured, 2 ms batches cost more CPU, 30 ms ones more loop misses
 TAP_PERIOD_S = 0.010     # the tap's batch: ~80 messages at 8 topics x 1 kHz, far below the depth
 _TWO = inspect.Signature([inspect.Parameter(n, inspect.Parameter.POSITIONAL_ONLY)
                           for n in ('msg', 'info')])

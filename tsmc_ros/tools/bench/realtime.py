@@ -14,13 +14,15 @@ from tsmc_ros.tools.bench.stats import Rep, Row, column, jitter_us
 
 
 def measure(runner: Runner, r: int, priority: int = 0, scheduling: str = '',
-            gc_freeze: bool = True, intake: str = '', composed: bool = False) -> dict[str, Any]:
+            gc_freeze: bool = True, intake: str = '', composed: bool = False,
+            timer_slack_ns: int = 0) -> dict[str, Any]:
     """Driver (realtime), controller and recorder; ``priority`` > 0: driver and controller
     with ``sched_priority:=priority``; ``scheduling``: the recorder's (empty: what a realtime
     run gives it, idle, as tsmc experiment does; ``normal``: the lever's row, as before);
     ``gc_freeze`` False: driver and controller without it (the other lever's row);
     ``intake``: the recorder's (empty: its default, the tap; ``callbacks``: a lever's row);
-    ``composed``: driver and controller in one process (``tsmc composed``)."""
+    ``composed``: driver and controller in one process (``tsmc composed``);
+    ``timer_slack_ns``: driver's and controller's (0: their default, the platform's)."""
     from tsmc_ros.nodes.node_cli import recorder_scheduling
     from tsmc_ros.nodes.recorder import READY_TEXT
 
@@ -41,6 +43,11 @@ def measure(runner: Runner, r: int, priority: int = 0, scheduling: str = '',
         bag = bag.with_name(f'{bag.name}_{intake}')
         res = res.with_name(f'{res.stem}_{intake}.json')
         label += f', recorder intake {intake}'
+    if timer_slack_ns:
+        prio += ['-p', f'timer_slack_ns:={timer_slack_ns}']
+        bag = bag.with_name(f'{bag.name}_slack{timer_slack_ns}')
+        res = res.with_name(f'{res.stem}_slack{timer_slack_ns}.json')
+        label += f', timer slack {timer_slack_ns} ns'
     if composed:
         bag, res = bag.with_name(f'{bag.name}_composed'), res.with_name(f'{res.stem}_composed.json')
         label += ', composed'
@@ -168,6 +175,12 @@ def rows(reps: list[Rep], cfg: BenchConfig) -> list[Row]:
             fmt='.1f'),
         Row('4', 'realtime: driver overruns (samples it sent late itself: its own stalls)', '',
             col(lambda r: r['realtime']['counts'].get('overruns', 0)), fmt='.0f'),
+        Row('4', 'lever: driver and controller with timer_slack_ns:=1 (Linux: 50 us): realtime '
+            'deadline-miss rate', '%', col(lambda r: 100 * r['realtime_slack']['miss_rate']),
+            fmt='.3f'),
+        Row('4', 'lever: the same, realtime miss rate - bare miss rate (timer slack)', 'pp',
+            col(lambda r: 100 * (r['realtime_slack']['miss_rate'] - r['bare']['miss_rate'])),
+            fmt='.3f'),
         Row('4', 'lever: driver and controller with gc_freeze:=false: realtime deadline-miss '
             'rate', '%', col(lambda r: 100 * r['realtime_gc_off']['miss_rate']), fmt='.3f'),
         Row('4', 'lever: the same, driver overruns', '',

@@ -195,7 +195,26 @@ FIXES = [
     'without); deadline misses 3.7, 3.1, 3.7 % -> 4.6, 1.7, 3.0 %: no difference beyond the '
     'spread. A recorder that only counts its messages (raw subscriptions to the same 9 topics, '
     'an empty callback) takes 31 % of a core at 1 kHz: the rclpy per-message floor is twice '
-    'the 15 % target, before any bag is written.', '']
+    'the 15 % target, before any bag is written.',
+    '- that floor is the executor, not the middleware: the same 8 subscriptions on a node no '
+    'executor spins, their histories taken every 10 ms, cost 8.9 % of a core against 23.0 % '
+    'with empty callbacks (20 s, composed realtime beside it). The recorder now takes its '
+    'messages that way by default (`intake: tap`; a 10 ms batch in reception order, log time = '
+    'the reception stamp; `intake: callbacks` keeps the old path). Composed realtime, 20 s: '
+    'recorder 48.9 -> 22.8 % of a core, misses 2.6 -> 0.9 %; separate processes, 30 s, twice '
+    'each: 42.3, 42.0 -> 24.6, 22.4 % of a core, misses 0.57, 0.59 -> 1.0, 1.3 % (no gain '
+    'there within the spread). 2 ms batches cost more CPU (28-29 %), 30 ms ones more misses '
+    '(1.8-2.0 %): 10 ms kept. Taking the batch when each command arrives (in the slack of the '
+    'sample) was no better.',
+    "- then mcap's own `Writer.add_message` was a third of the recorder (6.5 us per message: a "
+    'record object and six buffered writes). `tsmc_ros/io/mcap_writer.py` writes the same bytes '
+    "(test_mcap_writer compares them with mcap's writer, every compression) at 2.5 us.",
+    '- an EventsExecutor `spin_once` costs ~70 us of wall time even with nothing to do, 60 of '
+    "them Linux's 50 us timer slack (a timed wait may oversleep that much): with the slack at "
+    '1 ns, 11 us. Driver and controller take `timer_slack_ns` (default 0, the platform\'s): in '
+    '30 s realtime runs beside the recorder, twice each, composed 2.1, 0.25 % (1 ns) against '
+    '1.8, 1.15 % (default), separate processes 2.4, 3.3 % against 1.3, 1.6 %: not kept as the '
+    'default; the suite measures it on its own row.', '']
 
 
 def limits(rows: list[Row], busy: float) -> list[str]:

@@ -63,6 +63,8 @@ class Bench:
             rep['realtime_rec_callbacks'] = realtime.measure(rn, r, intake='callbacks')
             self.log('  the same with the recorder at normal scheduling (the lever, off)')
             rep['realtime_rec_normal'] = realtime.measure(rn, r, scheduling='normal')
+            self.log('  the same with timer_slack_ns:=1 for driver and controller (a lever, on)')
+            rep['realtime_slack'] = realtime.measure(rn, r, timer_slack_ns=1)
             self.log('  the same with gc_freeze:=false for driver and controller (the lever, off)')
             rep['realtime_gc_off'] = realtime.measure(rn, r, gc_freeze=False)
             p = cfg.fifo_priority
