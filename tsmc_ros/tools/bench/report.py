@@ -126,7 +126,11 @@ def render(rows: list[Row], cfg: BenchConfig, m0: dict[str, Any], m1: dict[str, 
               '`ArmPlant.step` timed with perf_counter_ns inside a closed in-process loop.',
               '- metrics: `compute_and_write` (tables, no figures) on the realtime bag; '
               'messages/s counts the JointState messages it decodes (5 of the 10 topics).',
-              '- peak RSS: ru_maxrss of each child process (wait4).',
+              '- peak RSS: ru_maxrss of each child process (wait4). Caveat found on '
+              '2026-12-22: Linux carries a parent\'s peak RSS into its child across fork and '
+              'exec (`signal->maxrss`), so each row is at least the bench process\'s own RSS when '
+              'it started that child (it grows over the run: the rows of one realtime run are '
+              'equal, and rise run after run); a child\'s own peak is only what exceeds that.',
               '- close cost (9): the work done once per run at its end or offline, timed at '
               '25 s, 250 s and 2500 s of 1 kHz data in one child process: the loss report '
               '(`LossLedger.report` on a ledger fed per message through its public calls), '
@@ -225,7 +229,7 @@ def limits(rows: list[Row], busy: float) -> list[str]:
     out = ['## What limits the missed targets', '']
 
     def missed(name: str) -> bool:
-        return verdict.get(name) == '**not met**'
+        return verdict.get(name, '').startswith('**not met**')
 
     plant = med.get('plant step (PyBullet + actuator solve) median', math.nan)
     law = med.get('tsmc loop.step (filter + law + update) median', math.nan)
@@ -271,21 +275,38 @@ def limits(rows: list[Row], busy: float) -> list[str]:
             gap = med[prefix + 'realtime miss rate - bare miss rate']
             out.append(
                 f'- (4, {label}) {gap:.2f} pp above the bare loop: the bare loop misses only when '
-                'its own wake-up is more than 0.8 ms late (platform stalls: the same ~6 % of '
-                'periods at any priority). The loop misses also when a smaller delay of the '
+                'its own wake-up is more than 0.8 ms late (platform stalls). Most of the loop\'s '
+                'misses are late commands (the driver\'s counters `late_commands` against '
+                '`overruns`): the loop misses also when a smaller delay of the '
                 'driver, the controller or the recorder (which shares the 2 cores) plus the '
                 'response time (sample out -> command in) exceeds 0.8 ms, so its miss rate '
                 'includes the tail of the bare loop\'s jitter below 0.8 ms. '
                 + ('SCHED_FIFO (sched_priority) removes most of the competition. '
                    if not prefix else 'What remains is the jitter tail itself. ') + load)
+    if missed('realtime composed miss rate - bare miss rate'):
+        gap = med['realtime composed miss rate - bare miss rate']
+        out.append(
+            f'- (4, composed) {gap:.2f} pp above the bare loop: driver and controller share one '
+            'interpreter, so the answer to a sample waits for whatever Python work of the driver '
+            'holds it (its plant step, its publishes), and the two no longer run on two cores; '
+            'beyond that, the jitter tail above. ' + load)
     if missed('recorder: drops (all package topics, 1 kHz)'):
         out.append(
             '- (5) recorder drops: messages published by the driver that the bag lacks; at 1 kHz '
-            'with 10 topics the recorder is one Python callback per message (~8 k/s).')
+            'with 10 topics the recorder takes ~8 k messages/s, in 10 ms batches.')
+    if missed('recorder: CPU share of one core'):
+        cpu = med['recorder: CPU share of one core']
+        out.append(
+            f'- (5) recorder {cpu:.1f} % of a core: taking the ~8000 messages/s out of the '
+            'middleware is ~9 % here by itself (a recorder that only takes them, written '
+            'nowhere); the rest is Python per message: the MCAP record and its index entry, the '
+            'loss ledger (sequence number, header stamp) and, for every /joint_states, the /tf '
+            'it derives (forward kinematics and a TFMessage encoded).')
     if missed('metrics: JointState messages decoded per second'):
         out.append('- (7) metrics: chunk scanning is a Python loop over every record (all topics '
                    'of the bag); decoding is column-wise numpy.')
-    close_missed = [r.name for r in rows if r.item == '9' and r.verdict() == '**not met**']
+    close_missed = [r.name for r in rows if r.item == '9'
+                   and r.verdict().startswith('**not met**')]
     if close_missed:
         out.append('- (9) ' + '; '.join(close_missed) + ': that piece grows faster than the run '
                    'it reads, so a long run takes disproportionally long to close or to '

@@ -14,6 +14,9 @@ import numpy as np
 
 from tsmc_ros.tools.bench.common import PERIOD_NS
 
+#: Appended to a verdict whose repetitions fall on both sides of the target.
+CROSSES = ' (by the median; the range crosses the target)'
+
 
 def loop_rate(k: list[int], t: list[int]) -> float:
     """Samples per second over the published samples (first to last publish)."""
@@ -74,7 +77,13 @@ class Row:
             return ''
         if math.isnan(self.median):
             return 'not measured'
-        return 'met' if self.check(self.median) else '**not met**'
+        # the median decides; where the repetitions fall on both sides of the target, the
+        # range is wider than the median's distance to it and the verdict says so
+        each = [self.check(v) for v in self.values if not math.isnan(v)]
+        mixed = any(each) and not all(each)
+        if self.check(self.median):
+            return f'met{CROSSES if mixed else ""}'
+        return f'**not met**{CROSSES if mixed else ""}'
 
 
 Rep = dict[str, Any]     # the results of one repetition, by item key
