@@ -115,6 +115,22 @@ def _jitter_rows(reps: list[Rep], key: str, rate_label: str, label: str) -> list
             Row('4', f'{label}: period jitter max', 'us', j('max'), fmt='.0f')]
 
 
+def _lever_rows(reps: list[Rep], key: str, what: str, tag: str, cpu: bool = True) -> list[Row]:
+    """A lever's realtime run (stored under ``key``): its miss rate, that less the bare loop's
+    and (``cpu``) the recorder's CPU; ``tag`` tells the rows after the first apart."""
+    def col(f: Any) -> list[float]:
+        return column(reps, f)
+    paren, comma = (f' ({tag})', f', {tag}') if tag else ('', '')
+    out = [Row('4', f'lever: {what}: realtime deadline-miss rate', '%',
+               col(lambda r: 100 * r[key]['miss_rate']), fmt='.3f'),
+           Row('4', f'lever: the same, realtime miss rate - bare miss rate{paren}', 'pp',
+               col(lambda r: 100 * (r[key]['miss_rate'] - r['bare']['miss_rate'])), fmt='.3f')]
+    if cpu:
+        out.append(Row('4', f'lever: the same, recorder CPU (share of one core{comma})', '%',
+                       col(lambda r: 100 * r[key]['cpu_share']['recorder']), fmt='.1f'))
+    return out
+
+
 def rows(reps: list[Rep], cfg: BenchConfig) -> list[Row]:
     def col(f: Any) -> list[float]:
         return column(reps, f)
@@ -146,14 +162,8 @@ def rows(reps: list[Rep], cfg: BenchConfig) -> list[Row]:
             '<= 1', lambda v: v <= 1.0, '.3f'),
         Row('4', 'SCHED_FIFO: recorder drops (recorder in SCHED_IDLE)', 'messages',
             col(lambda r: r['realtime_fifo']['rec_drops']), '0', lambda v: v == 0, '.0f'),
-        Row('4', 'lever: the recorder at normal scheduling (scheduling:=normal, as before '
-            'realtime runs chose idle): realtime deadline-miss rate', '%',
-            col(lambda r: 100 * r['realtime_rec_normal']['miss_rate']), fmt='.3f'),
-        Row('4', 'lever: the same, realtime miss rate - bare miss rate', 'pp',
-            col(lambda r: 100 * (r['realtime_rec_normal']['miss_rate']
-                                 - r['bare']['miss_rate'])), fmt='.3f'),
-        Row('4', 'lever: the same, recorder CPU (share of one core)', '%',
-            col(lambda r: 100 * r['realtime_rec_normal']['cpu_share']['recorder']), fmt='.1f'),
+        *_lever_rows(reps, 'realtime_rec_normal', 'the recorder at normal scheduling '
+                     '(scheduling:=normal, as before realtime runs chose idle)', ''),
         Row('4', 'realtime, composed (tsmc composed: driver and controller in one process) + '
             'recorder: deadline-miss rate', '%',
             col(lambda r: 100 * r['realtime_composed']['miss_rate']), fmt='.3f'),
@@ -164,23 +174,12 @@ def rows(reps: list[Rep], cfg: BenchConfig) -> list[Row]:
             col(lambda r: r['realtime_composed']['rec_drops']), '0', lambda v: v == 0, '.0f'),
         Row('4', 'realtime composed: recorder CPU (share of one core)', '%',
             col(lambda r: 100 * r['realtime_composed']['cpu_share']['recorder']), fmt='.1f'),
-        Row('4', 'lever: the recorder taking each message in an executor callback '
-            '(intake:=callbacks, as before the tap): realtime deadline-miss rate', '%',
-            col(lambda r: 100 * r['realtime_rec_callbacks']['miss_rate']), fmt='.3f'),
-        Row('4', 'lever: the same, realtime miss rate - bare miss rate (callbacks)', 'pp',
-            col(lambda r: 100 * (r['realtime_rec_callbacks']['miss_rate']
-                                 - r['bare']['miss_rate'])), fmt='.3f'),
-        Row('4', 'lever: the same, recorder CPU (share of one core, callbacks)', '%',
-            col(lambda r: 100 * r['realtime_rec_callbacks']['cpu_share']['recorder']),
-            fmt='.1f'),
+        *_lever_rows(reps, 'realtime_rec_callbacks', 'the recorder taking each message in an '
+                     'executor callback (intake:=callbacks, as before the tap)', 'callbacks'),
         Row('4', 'realtime: driver overruns (samples it sent late itself: its own stalls)', '',
             col(lambda r: r['realtime']['counts'].get('overruns', 0)), fmt='.0f'),
-        Row('4', 'lever: driver and controller with timer_slack_ns:=1 (Linux: 50 us): realtime '
-            'deadline-miss rate', '%', col(lambda r: 100 * r['realtime_slack']['miss_rate']),
-            fmt='.3f'),
-        Row('4', 'lever: the same, realtime miss rate - bare miss rate (timer slack)', 'pp',
-            col(lambda r: 100 * (r['realtime_slack']['miss_rate'] - r['bare']['miss_rate'])),
-            fmt='.3f'),
+        *_lever_rows(reps, 'realtime_slack', 'driver and controller with timer_slack_ns:=1 '
+                     '(Linux: 50 us)', 'timer slack', cpu=False),
         Row('4', 'lever: driver and controller with gc_freeze:=false: realtime deadline-miss '
             'rate', '%', col(lambda r: 100 * r['realtime_gc_off']['miss_rate']), fmt='.3f'),
         Row('4', 'lever: the same, driver overruns', '',
