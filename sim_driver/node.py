@@ -49,8 +49,8 @@ from tsmc_ros.io.arm import DEFAULT_ARM
 from tsmc_ros.io.config import (DDS_PROFILE_VARS, dds_profile_is_the_packages, default_field,
                                 node_defaults)
 from tsmc_ros.errors import MessageError, ParameterError, PlantDivergedError, TsmcError
-from tsmc_ros.nodes.node_cli import (MATCHED, MAX_TIMER_SLACK_NS, init_rclpy, flush_publishers,
-                                     parse_node_args, freeze_gc, reliable_qos,
+from tsmc_ros.nodes.node_cli import (MATCHED, check_process_options, init_rclpy,
+                                     flush_publishers, parse_node_args, freeze_gc, reliable_qos,
                                      set_realtime_priority, set_timer_slack, teardown,
                                      wait_matched_subscribers)
 
@@ -114,12 +114,7 @@ class DriverParams:
         if not 0.0 < self.deadline <= 1.0:
             raise ParameterError(f'deadline must be in (0, 1] (fraction of the period), '
                                  f'got {self.deadline}')
-        if not isinstance(self.gc_freeze, bool):
-            raise ParameterError(f'gc_freeze must be true or false, got {self.gc_freeze!r}')
-        if isinstance(self.timer_slack_ns, bool) or not isinstance(self.timer_slack_ns, int) \
-                or not 0 <= self.timer_slack_ns <= MAX_TIMER_SLACK_NS:
-            raise ParameterError(f'timer_slack_ns must be an integer 0-{MAX_TIMER_SLACK_NS} '
-                                 f'(ns; 0 = the platform default), got {self.timer_slack_ns!r}')
+        check_process_options(self.gc_freeze, self.timer_slack_ns)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> 'DriverParams':

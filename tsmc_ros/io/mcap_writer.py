@@ -36,15 +36,6 @@ _INDEX_HEAD = struct.Struct('<BQHI')        # opcode, record length, channel id,
 _LITTLE = sys.byteorder == 'little'
 
 
-class _ChannelIndex:
-    """One channel's (log time, offset in the chunk) pairs of the chunk being built."""
-
-    __slots__ = ('pairs',)
-
-    def __init__(self) -> None:
-        self.pairs = array('Q')
-
-
 class McapWriter:
     """Write one MCAP file to ``stream`` (binary, positioned at its start)."""
 
@@ -57,7 +48,8 @@ class McapWriter:
         self.stream = stream
         self.chunk_size = int(chunk_size)
         self._chunk = bytearray()
-        self._index: dict[int, _ChannelIndex] = {}
+        # per channel: (log time, offset in the chunk) pairs of the chunk being built
+        self._index: dict[int, array[int]] = {}
         self._chunk_start = 0
         self._chunk_end = 0
         self._chunk_messages = 0
@@ -99,9 +91,9 @@ class McapWriter:
         chunk = self._chunk
         ix = self._index.get(channel_id)
         if ix is None:
-            ix = self._index[channel_id] = _ChannelIndex()
-        ix.pairs.append(log_time)
-        ix.pairs.append(len(chunk))
+            ix = self._index[channel_id] = array('Q')
+        ix.append(log_time)
+        ix.append(len(chunk))
         chunk += _MESSAGE.pack(Opcode.MESSAGE, _MESSAGE_FIXED + len(data), channel_id,
                                sequence, log_time, publish_time)
         chunk += data
@@ -122,11 +114,6 @@ class McapWriter:
         length = self._record(Metadata(name=name, metadata=dict(data)))
         self._metadata_indexes.append(MetadataIndex(offset=offset, length=length, name=name))
         self._metadata += 1
-
-    def flush(self) -> None:
-        """Write the chunk in progress (if it has messages) and flush the stream."""
-        self._finish_chunk()
-        self.stream.flush()
 
     # -- the summary --------------------------------------------------------------------------
     def finish(self) -> None:
@@ -196,8 +183,7 @@ class McapWriter:
         offsets: dict[int, int] = {}
         parts = []
         pos = index_at
-        for cid, ix in self._index.items():
-            pairs = ix.pairs
+        for cid, pairs in self._index.items():
             if not _LITTLE:
                 pairs = array('Q', pairs)
                 pairs.byteswap()
@@ -206,7 +192,7 @@ class McapWriter:
             offsets[cid] = pos
             pos += len(rec)
             parts.append(rec)
-            self._counts[cid] = self._counts.get(cid, 0) + len(ix.pairs) // 2
+            self._counts[cid] = self._counts.get(cid, 0) + len(pairs) // 2
         self.stream.write(b''.join(parts))
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=self._chunk_start, message_end_time=self._chunk_end,

@@ -53,7 +53,7 @@ from tsmc_ros.errors import MessageError, ParameterError, TrajectoryError
 from tsmc_ros.nodes.node_cli import (MATCHED, init_rclpy, FLUSH_TIMEOUT_S, StopFlag, flush_publishers,
                                      freeze_gc, parse_node_args, reliable_qos,
                                      set_realtime_priority, set_timer_slack, teardown,
-                                     MAX_TIMER_SLACK_NS)
+                                     check_process_options)
 
 VELOCITY_SOURCES: tuple[str, ...] = ('filter', 'message')
 # Keys that belong to the control law: an override under these prefixes that the law does not
@@ -102,12 +102,7 @@ class NodeParams:
                 or not 0 <= self.sched_priority <= 99:
             raise ParameterError(f'sched_priority = {self.sched_priority!r}: 0 (normal '
                                  'scheduling) or a SCHED_FIFO priority 1-99')
-        if not isinstance(self.gc_freeze, bool):
-            raise ParameterError(f'gc_freeze = {self.gc_freeze!r}: true or false')
-        if isinstance(self.timer_slack_ns, bool) or not isinstance(self.timer_slack_ns, int) \
-                or not 0 <= self.timer_slack_ns <= MAX_TIMER_SLACK_NS:
-            raise ParameterError(f'timer_slack_ns = {self.timer_slack_ns!r}: an integer '
-                                 f'0-{MAX_TIMER_SLACK_NS} (ns; 0 = the platform default)')
+        check_process_options(self.gc_freeze, self.timer_slack_ns)
         if not self.joint_names or len(set(self.joint_names)) != len(self.joint_names) or \
                 not all(isinstance(j, str) and j for j in self.joint_names):
             raise ParameterError(f'joint_names = {list(self.joint_names)!r}: must be distinct, '

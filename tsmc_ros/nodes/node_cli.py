@@ -25,7 +25,7 @@ from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
-from tsmc_ros.errors import BagError
+from tsmc_ros.errors import BagError, ParameterError
 from tsmc_ros.io.config import use_package_dds_profile
 
 
@@ -107,11 +107,19 @@ def freeze_gc(enabled: bool) -> str:
     return f'gc: {gc.get_freeze_count()} startup objects frozen out of the collector'
 
 
-#: Linux's own timer slack of a thread (ns): what a timed wait may oversleep by, in the
-#: kernel's interest of grouping wake-ups.
-DEFAULT_TIMER_SLACK_NS = 50_000
 MAX_TIMER_SLACK_NS = 10**9      # a bound for the parameter check: one second
 _PR_SET_TIMERSLACK = 29
+
+
+def check_process_options(gc_freeze: object, timer_slack_ns: object) -> None:
+    """The loop nodes' ``gc_freeze`` (:func:`freeze_gc`) and ``timer_slack_ns``
+    (:func:`set_timer_slack`); ParameterError naming the bad one."""
+    if not isinstance(gc_freeze, bool):
+        raise ParameterError(f'gc_freeze must be true or false, got {gc_freeze!r}')
+    if isinstance(timer_slack_ns, bool) or not isinstance(timer_slack_ns, int) \
+            or not 0 <= timer_slack_ns <= MAX_TIMER_SLACK_NS:
+        raise ParameterError(f'timer_slack_ns must be an integer 0-{MAX_TIMER_SLACK_NS} (ns; '
+                             f'0 = the platform default), got {timer_slack_ns!r}')
 
 
 def set_timer_slack(ns: int) -> str:

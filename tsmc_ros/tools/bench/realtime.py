@@ -27,30 +27,21 @@ def measure(runner: Runner, r: int, priority: int = 0, scheduling: str = '',
     from tsmc_ros.nodes.recorder import READY_TEXT
 
     cfg = runner.cfg
-    bag = runner.workdir / f'realtime_bag_p{priority}_{r}'
-    res = runner.workdir / f'realtime_p{priority}_{r}.json'
-    label = 'realtime' if priority == 0 else f'realtime SCHED_FIFO {priority}'
-    if scheduling:
-        bag = bag.with_name(f'{bag.name}_{scheduling}')
-        res = res.with_name(f'{res.stem}_{scheduling}.json')
-        label += f', recorder {scheduling}'
+    # each setting off its default names the run's files and memory rows: (suffix, label)
+    variant = [(suffix, text) for on, suffix, text in (
+        (scheduling, f'_{scheduling}', f', recorder {scheduling}'),
+        (not gc_freeze, '_gc', ', no gc_freeze'),
+        (intake, f'_{intake}', f', recorder intake {intake}'),
+        (timer_slack_ns, f'_slack{timer_slack_ns}', f', timer slack {timer_slack_ns} ns'),
+        (composed, '_composed', ', composed')) if on]
+    tail = ''.join(suffix for suffix, _ in variant)
+    bag = runner.workdir / f'realtime_bag_p{priority}_{r}{tail}'
+    res = runner.workdir / f'realtime_p{priority}_{r}{tail}.json'
+    label = ('realtime' if priority == 0 else f'realtime SCHED_FIFO {priority}') + ''.join(
+        text for _, text in variant)
     scheduling = scheduling or recorder_scheduling('realtime')
-    prio = ['-p', f'sched_priority:={priority}', '-p', f'gc_freeze:={str(gc_freeze).lower()}']
-    if not gc_freeze:
-        bag, res = bag.with_name(f'{bag.name}_gc'), res.with_name(f'{res.stem}_gc.json')
-        label += ', no gc_freeze'
-    if intake:
-        bag = bag.with_name(f'{bag.name}_{intake}')
-        res = res.with_name(f'{res.stem}_{intake}.json')
-        label += f', recorder intake {intake}'
-    if timer_slack_ns:
-        prio += ['-p', f'timer_slack_ns:={timer_slack_ns}']
-        bag = bag.with_name(f'{bag.name}_slack{timer_slack_ns}')
-        res = res.with_name(f'{res.stem}_slack{timer_slack_ns}.json')
-        label += f', timer slack {timer_slack_ns} ns'
-    if composed:
-        bag, res = bag.with_name(f'{bag.name}_composed'), res.with_name(f'{res.stem}_composed.json')
-        label += ', composed'
+    prio = ['-p', f'sched_priority:={priority}', '-p', f'gc_freeze:={str(gc_freeze).lower()}',
+            *(['-p', f'timer_slack_ns:={timer_slack_ns}'] if timer_slack_ns else [])]
     rec = runner.start('recorder', ['recorder', '--ros-args', '-p', f'output:={bag}',
                                     '-p', 'overwrite:=true', '-p', 'run_name:=bench',
                                     '-p', 'controller_type:=tsmc',
