@@ -5,9 +5,10 @@ deserialize/serialize round trip). The intake (parameter ``intake``) is a *tap* 
 subscriptions belong to a hidden node (``_tsmc_recorder_tap``) that no executor spins, so a
 message costs the recorder no executor callback; a 10 ms timer takes what each subscription's
 history holds (depth ``topics.DEPTH_REPAIR``), orders the batch by reception time and writes it,
-log time = the middleware's reception stamp. With ``intake: callbacks`` each message is one
-executor callback (log time = the callback's clock), as before; ``tsmc bench`` measures both. A topic's MCAP channel is created at its first message, when
-the publishers are known, with their offered QoS (as rosbag2 does on discovery); topics that never
+log time = the middleware's reception stamp (kept increasing along each topic). With ``intake:
+callbacks`` each message is one executor callback (log time = the callback's clock), as before;
+``tsmc bench`` measures both. A topic's MCAP channel is created at its first message, when the
+publishers are known, with their offered QoS (as rosbag2 does on discovery); topics that never
 publish get a channel at close, so ``metadata.yaml`` and the MCAP channels always agree.
 
 When every subscription exists it prints exactly one line on stdout::
@@ -48,6 +49,7 @@ import json
 import sys
 import time
 from datetime import datetime
+from operator import itemgetter
 from pathlib import Path
 from typing import Any
 
@@ -212,6 +214,7 @@ class Recorder(Node):
         self.ledger = LossLedger(self.period_ns)
         self.subs: list[Any] = []
         self._handlers = [self._make_handler(t) for t in self.types]
+        self._last_log = [0] * len(self.types)     # the tap: each topic's last log time
         # tap: the subscriptions' node is never spun (their callbacks never run); their
         # message-lost events move to this node, whose executor runs them
         self._tap = Node('_' + self.get_name() + '_tap', namespace=self.get_namespace(),
@@ -331,18 +334,24 @@ class Recorder(Node):
         """The tap: take every message the subscriptions hold, write them in reception order
         (a stable sort: each topic keeps its own order); the number taken."""
         batch: list[tuple[int, int, bytes, dict[str, Any]]] = []
+        last = self._last_log
         for i, sub in enumerate(self.subs):
             if sub is None:
                 continue
-            h, ty = sub.handle, sub.msg_type
+            h, ty, t_last = sub.handle, sub.msg_type, last[i]
             with h:
                 while (r := h.take_message(ty, True)) is not None:
-                    batch.append((r[1]['received_timestamp'], i, r[0], r[1]))
+                    # a repaired message is delivered in order but stamped when it came,
+                    # after its successors: the log time stays increasing along the topic
+                    t = r[1]['received_timestamp'] or time.time_ns()
+                    t_last = t if t > t_last else t_last + 1
+                    batch.append((t_last, i, r[0], r[1]))
+            last[i] = t_last
         if len(batch) > 1:
-            batch.sort(key=_first)
+            batch.sort(key=itemgetter(0))     # the log time
         handlers = self._handlers
         for now, i, data, info in batch:
-            handlers[i](data, info, now or time.time_ns())
+            handlers[i](data, info, now)
         return len(batch)
 
     def _destroy(self, i: int) -> None:
@@ -560,11 +569,9 @@ class Recorder(Node):
         for i in range(len(self.subs)):
             self._destroy(i)
         self.subs = []
-        if self._tap is not None:
-            self._tap.destroy_node()
-            self._tap = None
 
     def destroy_node(self) -> None:
+        """The tap's node too."""
         if self._tap is not None:
             self._tap.destroy_node()
             self._tap = None
@@ -594,10 +601,6 @@ class Recorder(Node):
         })
         self.writer.set_custom(self.meta)
         self.writer.close()
-
-
-def _first(item: tuple[int, int, bytes, dict[str, Any]]) -> int:
-    return item[0]
 
 
 def _read_urdf(urdf: str, arm: str = DEFAULT_ARM) -> str:
