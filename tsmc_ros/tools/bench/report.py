@@ -126,11 +126,16 @@ def render(rows: list[Row], cfg: BenchConfig, m0: dict[str, Any], m1: dict[str, 
               '`ArmPlant.step` timed with perf_counter_ns inside a closed in-process loop.',
               '- metrics: `compute_and_write` (tables, no figures) on the realtime bag; '
               'messages/s counts the JointState messages it decodes (5 of the 10 topics).',
-              '- peak RSS: ru_maxrss of each child process (wait4). Caveat found on '
-              '2026-12-22: Linux carries a parent\'s peak RSS into its child across fork and '
-              'exec (`signal->maxrss`), so each row is at least the bench process\'s own RSS when '
-              'it started that child (it grows over the run: the rows of one realtime run are '
-              'equal, and rise run after run); a child\'s own peak is only what exceeds that.',
+              '- peak RSS: the largest VmHWM (/proc/<pid>/status) of each child process, read '
+              'every 0.1 s while it runs and at each poll of it by the bench (every 20 ms while '
+              'the bench waits for its exit). VmHWM is the high-water mark of the child\'s own '
+              'address space (fresh at exec), so each read includes every earlier peak, however '
+              'short; only growth after the last read before the child exits is missed (at most '
+              'the last ~0.1 s: a dead process has no VmHWM). Only the child\'s own pid counts, '
+              'not processes it starts. Not wait4\'s '
+              'ru_maxrss: Linux carries a parent\'s peak RSS into its child across fork and exec '
+              '(`signal->maxrss`), so that figure is at least the bench process\'s own RSS when '
+              'it started the child (found on 2026-12-22).',
               '- close cost (9): the work done once per run at its end or offline, timed at '
               '25 s, 250 s and 2500 s of 1 kHz data in one child process: the loss report '
               '(`LossLedger.report` on a ledger fed per message through its public calls), '
