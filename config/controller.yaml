@@ -29,3 +29,5 @@ tsmc_controller:
                                     # collector before the loop (no ~20 ms full collection mid-run)
     timer_slack_ns: 0               # ns a timed wait of the process may oversleep; 0 = leave
                                     # the platform's (Linux: 50000); 1 measured no better here
+    cpu_affinity: -1                # the CPU every thread of the process runs on (e.g. 1,
+                                    # the driver on 0); -1 = the kernel's choice

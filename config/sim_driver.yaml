@@ -28,6 +28,8 @@ sim_driver:
                                 # collector before the loop (no ~20 ms full collection mid-run)
     timer_slack_ns: 0           # ns a timed wait of the process may oversleep; 0 = leave the
                                 # platform's (Linux: 50000); 1 measured no better here
+    cpu_affinity: -1            # the CPU every thread of the process runs on (e.g. 0, the
+                                # controller on 1); -1 = the kernel's choice
     tf_rate: 50.0               # Hz of the driver's own /tf where tf2_msgs exists (full ROS); 0 = off
     # --- plant: the arm ----------------------------------------------------------------------
     # An arm is a folder: URDF + arm.yaml (joint names, drive and sensor table: torque_constant,

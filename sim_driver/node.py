@@ -51,8 +51,8 @@ from tsmc_ros.io.config import (DDS_PROFILE_VARS, dds_profile_is_the_packages, d
 from tsmc_ros.errors import MessageError, ParameterError, PlantDivergedError, TsmcError
 from tsmc_ros.nodes.node_cli import (MATCHED, check_process_options, init_rclpy,
                                      flush_publishers, parse_node_args, freeze_gc, reliable_qos,
-                                     set_realtime_priority, set_timer_slack, teardown,
-                                     wait_matched_subscribers)
+                                     set_cpu_affinity, set_realtime_priority, set_timer_slack,
+                                     teardown, wait_matched_subscribers)
 
 MODES = ('lockstep', 'realtime')
 SPIN_OVERHEAD_S = 100e-6   # spin_once(timeout) overshoots by ~0.1 ms here: aim that much early
@@ -92,6 +92,7 @@ class DriverParams:
     sched_priority: int = _default('sched_priority')    # SCHED_FIFO 1-99; 0 = normal
     gc_freeze: bool = _default('gc_freeze')             # startup objects out of the collector
     timer_slack_ns: int = _default('timer_slack_ns')    # timed waits oversleep <= this; 0 = OS's
+    cpu_affinity: int = _default('cpu_affinity')        # the CPU every thread runs on; -1 any
     tf_rate: float = _default('tf_rate')                # Hz of /tf where tf2_msgs imports
 
     def __post_init__(self) -> None:
@@ -114,7 +115,7 @@ class DriverParams:
         if not 0.0 < self.deadline <= 1.0:
             raise ParameterError(f'deadline must be in (0, 1] (fraction of the period), '
                                  f'got {self.deadline}')
-        check_process_options(self.gc_freeze, self.timer_slack_ns)
+        check_process_options(self.gc_freeze, self.timer_slack_ns, self.cpu_affinity)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> 'DriverParams':
@@ -637,6 +638,8 @@ def main(argv: list[str] | None = None) -> int:
         node.get_logger().info(set_realtime_priority(node.dp.sched_priority))
         node.get_logger().info(freeze_gc(node.dp.gc_freeze))
         node.get_logger().info(set_timer_slack(node.dp.timer_slack_ns))
+        node.get_logger().info(set_cpu_affinity(
+            [node.dp.cpu_affinity] if node.dp.cpu_affinity >= 0 else []))
         return node.run(ex)
     finally:
         teardown(ex, node)

@@ -55,7 +55,8 @@ DRIVER_KEYS = frozenset({
     'mode', 'duration', 'seed', 'watchdog_timeout', 'lockstep_timeout', 'lockstep_retries',
     'startup_timeout', 'wait_for_subscribers', 'wait_for_recorder', 'discovery_wait', 'deadline',
     'publish_velocity',
-    'diagnostics_period', 'sched_priority', 'gc_freeze', 'timer_slack_ns', 'use_sim_time',
+    'diagnostics_period', 'sched_priority', 'gc_freeze', 'timer_slack_ns', 'cpu_affinity',
+    'use_sim_time',
     'start_type_description_service',
     'tf_rate',
 })

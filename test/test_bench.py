@@ -60,6 +60,10 @@ EXPECTED_ROWS = [
     ('4', 'lever: the same, realtime miss rate - bare miss rate'),
     ('4', 'lever: the same, recorder CPU (share of one core)'),
     ('4', 'realtime: driver overruns (samples it sent late itself: its own stalls)'),
+    ('4', 'lever: driver and controller pinned apart, each to a core of its own '
+          '(cpu_affinity:=0 and 1; the recorder is not pinned): realtime deadline-miss rate'),
+    ('4', 'lever: the same, realtime miss rate - bare miss rate (pinned)'),
+    ('4', 'lever: the same, recorder CPU (share of one core, pinned)'),
     ('4', 'lever: driver and controller with timer_slack_ns:=1 (Linux: 50 us): realtime '
           'deadline-miss rate'),
     ('4', 'lever: the same, realtime miss rate - bare miss rate (timer slack)'),

@@ -454,27 +454,33 @@ def test_bad_parameter_exits_nonzero_naming_it(ros_env: dict[str, str], param: s
 
 
 def test_sigterm_exits_zero(ros_env: dict[str, str], tmp_path: Path) -> None:
+    cpu = max(os.sched_getaffinity(0))      # one this test may run on
     with open(tmp_path / 'log', 'w') as f:
         p = subprocess.Popen(tsmc_cmd('controller', '--ros-args', '--params-file',
                                       str(Path(__file__).parent.parent / 'config' /
-                                          'controller.yaml'), '-p', 'timer_slack_ns:=1'),
+                                          'controller.yaml'), '-p', 'timer_slack_ns:=1',
+                                      '-p', f'cpu_affinity:={cpu}'),
                              env=ros_env, stdout=f, stderr=subprocess.STDOUT)
         end = time.monotonic() + 30
-        while 'timer slack' not in (tmp_path / 'log').read_text():    # after 'active'
+        while 'cpu affinity' not in (tmp_path / 'log').read_text():   # after 'active'
             assert time.monotonic() < end and p.poll() is None, (tmp_path / 'log').read_text()
             time.sleep(0.05)
         # timer_slack_ns:=1 on every thread, the middleware's too (Linux: 50000)
-        slack = set()
+        slack, pinned = set(), set()
         for t in os.listdir(f'/proc/{p.pid}/task'):
             try:
                 slack.add(int(open(f'/proc/{t}/timerslack_ns').read()))
-            except FileNotFoundError:       # a thread that ended meanwhile
+                pinned.add(frozenset(os.sched_getaffinity(int(t))))
+            except (FileNotFoundError, ProcessLookupError):   # a thread that ended meanwhile
                 pass
         p.send_signal(signal.SIGTERM)
         assert p.wait(timeout=15) == 0
     text = (tmp_path / 'log').read_text()
     assert 'Traceback' not in text and 'not every subscriber' not in text, text
     assert slack == {1} and re.search(r'timer slack 1 ns for \d+ threads', text), (slack, text)
+    # cpu_affinity: every thread, the middleware's too, on that one CPU
+    assert pinned == {frozenset({cpu})}, pinned
+    assert re.search(rf'cpu affinity \[{cpu}\] for \d+ threads', text), text
 
 
 def test_topic_reference_with_sim_time(rig_factory: Callable[..., Rig]) -> None:

@@ -24,7 +24,7 @@ from sim_driver.node import SimDriver
 from tsmc_ros.nodes.controller import ControllerNode
 from tsmc_ros.errors import TsmcError
 from tsmc_ros.nodes.node_cli import (freeze_gc, init_rclpy, set_realtime_priority,
-                                     set_timer_slack, teardown)
+                                     set_cpu_affinity, set_timer_slack, teardown)
 
 USAGE = ('usage: tsmc composed [--controller-args ARGS ...] [--driver-args ARGS ...]\n'
          '  ARGS are ROS arguments for that node (--ros-args -p name:=value --params-file F)')
@@ -80,6 +80,9 @@ def main(argv: list[str] | None = None) -> int:
         # the tighter of the two (0, the platform's 50 us, only if both ask for it)
         slack = [s for s in (driver.dp.timer_slack_ns, ctrl.p.timer_slack_ns) if s]
         driver.get_logger().info(set_timer_slack(min(slack) if slack else 0))
+        # one process: the CPUs either node asks for (none: the kernel's choice)
+        driver.get_logger().info(set_cpu_affinity(
+            [c for c in (driver.dp.cpu_affinity, ctrl.p.cpu_affinity) if c >= 0]))
         rc = driver.run(ex)      # ends with the driver's flush and final announcement
         # Then the controller's: its writers must deliver the run's tail before they go away.
         ctrl.flush_on_exit()

@@ -52,8 +52,8 @@ from tsmc_ros.core.trajectory import (REFERENCE_MODES, ReferenceManager, Traject
 from tsmc_ros.errors import MessageError, ParameterError, TrajectoryError
 from tsmc_ros.nodes.node_cli import (MATCHED, init_rclpy, FLUSH_TIMEOUT_S, StopFlag, flush_publishers,
                                      freeze_gc, parse_node_args, reliable_qos,
-                                     set_realtime_priority, set_timer_slack, teardown,
-                                     check_process_options)
+                                     set_cpu_affinity, set_realtime_priority, set_timer_slack,
+                                     teardown, check_process_options)
 
 VELOCITY_SOURCES: tuple[str, ...] = ('filter', 'message')
 # Keys that belong to the control law: an override under these prefixes that the law does not
@@ -82,6 +82,7 @@ class NodeParams:
     sched_priority: int
     gc_freeze: bool
     timer_slack_ns: int                    # timed waits oversleep <= this (ns); 0 = the OS's
+    cpu_affinity: int                      # the CPU every thread runs on; -1 = any
     arm: str                               # whose joint names, reference and designs apply
 
     def __post_init__(self) -> None:
@@ -102,7 +103,7 @@ class NodeParams:
                 or not 0 <= self.sched_priority <= 99:
             raise ParameterError(f'sched_priority = {self.sched_priority!r}: 0 (normal '
                                  'scheduling) or a SCHED_FIFO priority 1-99')
-        check_process_options(self.gc_freeze, self.timer_slack_ns)
+        check_process_options(self.gc_freeze, self.timer_slack_ns, self.cpu_affinity)
         if not self.joint_names or len(set(self.joint_names)) != len(self.joint_names) or \
                 not all(isinstance(j, str) and j for j in self.joint_names):
             raise ParameterError(f'joint_names = {list(self.joint_names)!r}: must be distinct, '
@@ -561,6 +562,8 @@ def main(argv: list[str] | None = None) -> int:
         node.get_logger().info(set_realtime_priority(node.p.sched_priority))
         node.get_logger().info(freeze_gc(node.p.gc_freeze))
         node.get_logger().info(set_timer_slack(node.p.timer_slack_ns))
+        node.get_logger().info(set_cpu_affinity(
+            [node.p.cpu_affinity] if node.p.cpu_affinity >= 0 else []))
         try:
             # spin_once in a loop, not spin(): EventsExecutor.spin() in rclpy 7.1.6 does not
             # return when SIGINT/SIGTERM shut the context down; spin_once raises then.

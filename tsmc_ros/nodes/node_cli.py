@@ -111,15 +111,22 @@ MAX_TIMER_SLACK_NS = 10**9      # a bound for the parameter check: one second
 _PR_SET_TIMERSLACK = 29
 
 
-def check_process_options(gc_freeze: object, timer_slack_ns: object) -> None:
-    """The loop nodes' ``gc_freeze`` (:func:`freeze_gc`) and ``timer_slack_ns``
-    (:func:`set_timer_slack`); ParameterError naming the bad one."""
+def check_process_options(gc_freeze: object, timer_slack_ns: object,
+                          cpu_affinity: object = -1) -> None:
+    """The loop nodes' ``gc_freeze`` (:func:`freeze_gc`), ``timer_slack_ns``
+    (:func:`set_timer_slack`) and ``cpu_affinity`` (:func:`set_cpu_affinity`); ParameterError
+    naming the bad one."""
     if not isinstance(gc_freeze, bool):
         raise ParameterError(f'gc_freeze must be true or false, got {gc_freeze!r}')
     if isinstance(timer_slack_ns, bool) or not isinstance(timer_slack_ns, int) \
             or not 0 <= timer_slack_ns <= MAX_TIMER_SLACK_NS:
         raise ParameterError(f'timer_slack_ns must be an integer 0-{MAX_TIMER_SLACK_NS} (ns; '
                              f'0 = the platform default), got {timer_slack_ns!r}')
+    allowed = sorted(os.sched_getaffinity(0))
+    if isinstance(cpu_affinity, bool) or not isinstance(cpu_affinity, int) \
+            or not (cpu_affinity == -1 or cpu_affinity in allowed):
+        raise ParameterError(f'cpu_affinity must be -1 (no pinning) or one of the CPUs this '
+                             f'process may run on {allowed}, got {cpu_affinity!r}')
 
 
 def set_timer_slack(ns: int) -> str:
@@ -145,6 +152,24 @@ def set_timer_slack(ns: int) -> str:
     except (AttributeError, OSError) as exc:
         return f'timer slack {ns} ns not applied ({exc}); the platform default applies'
     return f'timer slack {ns} ns for {len(tids)} threads'
+
+
+def set_cpu_affinity(cpus: Iterable[int]) -> str:
+    """Pin every thread of this process (the loop's, the executor's, the middleware's; later
+    threads inherit it) to ``cpus``, so that two loop processes on a machine with 2 or more
+    cores can be kept apart (each on its own core, the middleware's receive threads beside
+    their loop). An empty ``cpus`` (every node's ``cpu_affinity`` -1) leaves the kernel's
+    choice. The caller checked the values (:func:`check_process_options`); where the platform
+    refuses, nothing changes and the returned text, for the log, says so. Measured:
+    docs/BENCHMARKS.md, item 4."""
+    want = sorted(set(cpus))
+    if not want:
+        return 'cpu affinity: the kernel\'s choice (cpu_affinity -1)'
+    try:
+        tids = _each_thread(lambda tid: os.sched_setaffinity(tid, want))
+    except (AttributeError, OSError) as exc:
+        return f'cpu affinity {want} not applied ({exc}); the kernel\'s choice applies'
+    return f'cpu affinity {want} for {len(tids)} threads'
 
 
 #: The recorder's ``scheduling`` choices (:func:`demote`).

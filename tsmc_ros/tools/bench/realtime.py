@@ -15,14 +15,16 @@ from tsmc_ros.tools.bench.stats import Rep, Row, column, jitter_us
 
 def measure(runner: Runner, r: int, priority: int = 0, scheduling: str = '',
             gc_freeze: bool = True, intake: str = '', composed: bool = False,
-            timer_slack_ns: int = 0) -> dict[str, Any]:
+            timer_slack_ns: int = 0, pinned: tuple[int, int] | None = None) -> dict[str, Any]:
     """Driver (realtime), controller and recorder; ``priority`` > 0: driver and controller
     with ``sched_priority:=priority``; ``scheduling``: the recorder's (empty: what a realtime
     run gives it, idle, as tsmc experiment does; ``normal``: the lever's row, as before);
     ``gc_freeze`` False: driver and controller without it (the other lever's row);
     ``intake``: the recorder's (empty: its default, the tap; ``callbacks``: a lever's row);
     ``composed``: driver and controller in one process (``tsmc composed``);
-    ``timer_slack_ns``: driver's and controller's (0: their default, the platform's)."""
+    ``timer_slack_ns``: driver's and controller's (0: their default, the platform's);
+    ``pinned``: the CPUs of driver and controller (``cpu_affinity``; None: not pinned, the
+    default; the recorder is never pinned)."""
     from tsmc_ros.nodes.node_cli import recorder_scheduling
     from tsmc_ros.nodes.recorder import READY_TEXT
 
@@ -33,7 +35,8 @@ def measure(runner: Runner, r: int, priority: int = 0, scheduling: str = '',
         (not gc_freeze, '_gc', ', no gc_freeze'),
         (intake, f'_{intake}', f', recorder intake {intake}'),
         (timer_slack_ns, f'_slack{timer_slack_ns}', f', timer slack {timer_slack_ns} ns'),
-        (composed, '_composed', ', composed')) if on]
+        (composed, '_composed', ', composed'),
+        (pinned, '_pinned', f', pinned to CPUs {pinned}')) if on]
     tail = ''.join(suffix for suffix, _ in variant)
     bag = runner.workdir / f'realtime_bag_p{priority}_{r}{tail}'
     res = runner.workdir / f'realtime_p{priority}_{r}{tail}.json'
@@ -42,6 +45,8 @@ def measure(runner: Runner, r: int, priority: int = 0, scheduling: str = '',
     scheduling = scheduling or recorder_scheduling('realtime')
     prio = ['-p', f'sched_priority:={priority}', '-p', f'gc_freeze:={str(gc_freeze).lower()}',
             *(['-p', f'timer_slack_ns:={timer_slack_ns}'] if timer_slack_ns else [])]
+    pin_drv, pin_ctrl = ([['-p', f'cpu_affinity:={c}'] for c in pinned] if pinned
+                         else [[], []])
     rec = runner.start('recorder', ['recorder', '--ros-args', '-p', f'output:={bag}',
                                     '-p', 'overwrite:=true', '-p', 'run_name:=bench',
                                     '-p', 'controller_type:=tsmc',
@@ -55,16 +60,16 @@ def measure(runner: Runner, r: int, priority: int = 0, scheduling: str = '',
             # the controller's publishers appear with the process: the driver waits for the
             # recorder's and the controller's subscriptions, the recorder may match later
             drv = runner.role('composed', 'composed', res, '--', '--controller-args',
-                              *ctrl_args(), *prio, '--driver-args', *driver_params(
-                                  'realtime', cfg.realtime_duration, 2), *prio)
+                              *ctrl_args(), *prio, *pin_ctrl, '--driver-args', *driver_params(
+                                  'realtime', cfg.realtime_duration, 2), *prio, *pin_drv)
         else:
-            ctrl = runner.start('controller', ['controller', *ctrl_args(), *prio])
+            ctrl = runner.start('controller', ['controller', *ctrl_args(), *prio, *pin_ctrl])
             # The driver only waits for its own peers; give the recorder time to match the
             # controller's publishers too, so the first commands are recorded.
             wait_line(ctrl, 'active: answering', 60.0)
             time.sleep(1.0)
             drv = runner.role('sim_driver', 'driver', res, '--', *driver_params(
-                'realtime', cfg.realtime_duration, 2), *prio)
+                'realtime', cfg.realtime_duration, 2), *prio, *pin_drv)
         end = time.monotonic() + cfg.realtime_duration + 120.0
         while drv.alive():
             if time.monotonic() > end:
@@ -169,6 +174,9 @@ def rows(reps: list[Rep], cfg: BenchConfig) -> list[Row]:
                      'executor callback (intake:=callbacks, as before the tap)', 'callbacks'),
         Row('4', 'realtime: driver overruns (samples it sent late itself: its own stalls)', '',
             col(lambda r: r['realtime']['counts'].get('overruns', 0)), fmt='.0f'),
+        *_lever_rows(reps, 'realtime_pinned', 'driver and controller pinned apart, each to a '
+                     'core of its own (cpu_affinity:=0 and 1; the recorder is not pinned)',
+                     'pinned'),
         *_lever_rows(reps, 'realtime_slack', 'driver and controller with timer_slack_ns:=1 '
                      '(Linux: 50 us)', 'timer slack', cpu=False),
         Row('4', 'lever: driver and controller with gc_freeze:=false: realtime deadline-miss '

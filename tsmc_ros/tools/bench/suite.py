@@ -6,6 +6,7 @@ repetitions into rows; this module runs them in order and collects the rows.
 """
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -63,6 +64,11 @@ class Bench:
             rep['realtime_rec_callbacks'] = realtime.measure(rn, r, intake='callbacks')
             self.log('  the same with the recorder at normal scheduling (the lever, off)')
             rep['realtime_rec_normal'] = realtime.measure(rn, r, scheduling='normal')
+            cpus = sorted(os.sched_getaffinity(0))
+            if len(cpus) >= 2:      # the lever needs two cores (its rows are empty otherwise)
+                self.log(f'  the same with driver and controller pinned to CPUs {cpus[:2]} '
+                         '(a lever, on)')
+                rep['realtime_pinned'] = realtime.measure(rn, r, pinned=(cpus[0], cpus[1]))
             self.log('  the same with timer_slack_ns:=1 for driver and controller (a lever, on)')
             rep['realtime_slack'] = realtime.measure(rn, r, timer_slack_ns=1)
             self.log('  the same with gc_freeze:=false for driver and controller (the lever, off)')
