@@ -139,6 +139,42 @@ def test_split_by_size_gives_readable_files(tmp_path: Path) -> None:
     assert len(s) == 3000 and np.all(np.diff(s.stamp_ns) == 10**6)
 
 
+def test_write_many_writes_the_bytes_write_does(tmp_path: Path) -> None:
+    """The recorder's batch write: the same file as one write() per message (and split bags
+    still split), an unknown topic refused with the messages before it kept."""
+    def msgs() -> list[tuple[int, str, bytes]]:
+        return [(10**12 + k * 10**6, t, bag.encode_joint_state(k * 10**6, J, [k, 0.0, -k]))
+                for k in range(400) for t in (topics.JOINT_STATES, topics.CLOCK)]
+
+    def writer(path: Path, **opts: object) -> bag.BagWriter:
+        w = bag.BagWriter(path, bag.WriterOptions(chunk_size=4096, **opts))  # type: ignore[arg-type]
+        w.add_topic(topics.JOINT_STATES, 'sensor_msgs/msg/JointState')
+        w.add_topic(topics.CLOCK, 'rosgraph_msgs/msg/Clock')
+        return w
+    for opts in ({}, {'split_size': 20_000}):
+        # the same bag name (the metadata names the files), in two directories
+        a, b = (writer(tmp_path / f'{side}{len(opts)}' / 'bag', **opts) for side in ('one', 'many'))
+        for t, topic, data in msgs():
+            a.write(topic, data, t)
+        entries = msgs()
+        for i in range(0, len(entries), 37):
+            b.write_many(entries[i:i + 37])
+        a.close()
+        b.close()
+        fa, fb = bag.bag_files(a.path), bag.bag_files(b.path)
+        assert len(fa) == len(fb) == (1 if not opts else len(fa)) and (opts == {} or len(fa) > 1)
+        assert [f.read_bytes() for f in fa] == [f.read_bytes() for f in fb]
+        ya, yb = (yaml.safe_load((p / 'metadata.yaml').read_text()) for p in (a.path, b.path))
+        assert ya['rosbag2_bagfile_information']['message_count'] == 800
+        assert ya == yb
+    w = writer(tmp_path / 'unknown')
+    with pytest.raises(BagError, match='/nope'):
+        w.write_many([(1, topics.CLOCK, b'\0\1\0\0' + bytes(8)), (2, '/nope', b'')])
+    w.close()
+    with AnyReader([w.path]) as r:
+        assert sum(1 for _ in r.messages()) == 1
+
+
 def test_overwrite_and_bad_options(tmp_path: Path) -> None:
     b = _write(tmp_path / 'run')
     with pytest.raises(BagError, match='exists'):

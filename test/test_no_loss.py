@@ -63,6 +63,32 @@ def test_ledger_sequence_holes_head_tail_and_restarts() -> None:
     assert summary_text(led.report()) == '/x 6 (holes 2, head 2, tail 2)'
 
 
+def test_ledger_batches_account_as_one_message_at_a_time() -> None:
+    """messages()/stamps() (the recorder's batch path) against message()/stamp(): the same
+    report for random batches with holes, duplicates, restarts and off-grid stamps."""
+    rng = np.random.default_rng(7)
+    for trial in range(200):
+        seqs = list(np.cumsum(rng.choice([1, 1, 1, 2, 5], size=60)))
+        for _ in range(int(rng.integers(0, 3))):          # restarts, repeats
+            i = int(rng.integers(0, len(seqs)))
+            seqs[i] = int(rng.integers(1, 40))
+        stamps = [int(k) * 10**6 + (0 if rng.random() > 0.05 else 3)
+                  for k in np.cumsum(rng.choice([1, 1, 2], size=60))]
+        one, many = LossLedger(), LossLedger()
+        for q, st in zip(seqs, stamps):
+            one.message(topics.JOINT_STATES, int(q))
+            one.stamp(topics.JOINT_STATES, st)
+        cuts = sorted(set(int(c) for c in rng.integers(0, 60, size=6))) + [60]
+        lo = 0
+        for hi in cuts:
+            many.messages(topics.JOINT_STATES, [int(q) for q in seqs[lo:hi]])
+            many.stamps(topics.JOINT_STATES, stamps[lo:hi])
+            lo = hi
+        assert many.report() == one.report(), (trial, seqs, stamps)
+        assert [vars(s) for s in many.streams[(topics.JOINT_STATES, '')]] == \
+            [vars(s) for s in one.streams[(topics.JOINT_STATES, '')]], trial
+
+
 def test_ledger_announced_topic_never_received_and_ambiguous_topic() -> None:
     led = LossLedger()
     led.announce('sim_driver', {'/clock': 40})

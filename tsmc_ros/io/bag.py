@@ -366,6 +366,34 @@ class BagWriter:
         f.start = min(f.start, log_time)
         f.end = max(f.end, log_time)
 
+    def write_many(self, entries: list[tuple[int, str, bytes]]) -> None:
+        """:meth:`write` of each ``(log_time, topic, data)`` in turn. Without splitting, the file
+        and its bounds are looked up once per batch, not per message (the recorder's path)."""
+        o = self.options
+        if o.split_size or o.split_duration:
+            for log_time, topic, data in entries:
+                self.write(topic, data, log_time)
+            return
+        tops, add, f = self.topics, self._writer.add_message, self.files[-1]
+        lo, hi, n = f.start, f.end, 0
+        try:
+            for log_time, topic, data in entries:
+                t = tops.get(topic)
+                if t is None:
+                    raise BagError(f'topic {topic} was not added to the bag')
+                if t.channel_id < 0:
+                    self._register(t)
+                add(t.channel_id, log_time, data, log_time, 0)
+                t.count += 1
+                n += 1
+                if log_time < lo:
+                    lo = log_time
+                if log_time > hi:
+                    hi = log_time
+        finally:
+            f.count += n
+            f.start, f.end = lo, hi
+
     def set_custom(self, data: dict[str, Any]) -> None:
         """Run description: stored as ``custom_data`` in metadata.yaml and as the ``tsmc_ros``
         MCAP metadata record (values converted to strings; dicts/lists as JSON)."""

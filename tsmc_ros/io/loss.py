@@ -146,12 +146,36 @@ class LossLedger:
         lst.append(s)
         return s
 
+    def messages(self, topic: str, seqs: list[int]) -> list[Stream]:
+        """:meth:`message` of each of ``seqs`` (one topic, in arrival order, no stream key);
+        the streams that started among them. A batch that continues the current stream (the
+        normal case) costs one pass over it instead of a call per message."""
+        lst = self.streams.get((topic, ''))
+        cur = lst[-1] if lst else None
+        if cur is not None and seqs and seqs[0] > cur.last and \
+                all(a < b for a, b in zip(seqs, seqs[1:])):
+            cur.holes += seqs[-1] - cur.last - len(seqs)
+            cur.last = seqs[-1]
+            cur.received += len(seqs)
+            return []
+        return [s for s in map(lambda q: self.message(topic, q), seqs) if s is not None]
+
     def stamp(self, topic: str, stamp_ns: int) -> None:
         """Record the header stamp of a message on one of :data:`SAMPLE_TOPICS`."""
         st = self._stamps.get(topic)
         if st is None or st.off or stamp_ns < 0 or stamp_ns % self.period_ns:
             return
         st.add(stamp_ns // self.period_ns)
+
+    def stamps(self, topic: str, stamps_ns: list[int]) -> None:
+        """:meth:`stamp` of each of ``stamps_ns`` (one topic, in arrival order)."""
+        st = self._stamps.get(topic)
+        if st is None:
+            return
+        p, add = self.period_ns, st.add
+        for s in stamps_ns:
+            if not (st.off or s < 0 or s % p):
+                add(s // p)
 
     def announce(self, node: str, counts: dict[str, int]) -> None:
         """``node`` says it has published ``counts[topic]`` messages on each topic."""

@@ -182,18 +182,26 @@ class JointStatesToTf:
                 self._by_names[names] = None
         return self._by_names[names]
 
-    def on_joint_states(self, data: bytes, log_time: int) -> None:
+    def tf_of(self, data: bytes) -> bytes | None:
+        """The /tf message of one ``/joint_states`` message (counted in ``written``); None if
+        it has none (counted in ``errors``). The caller writes it."""
         try:
             m = self._decode(data)
         except MessageError:
             self.errors += 1
-            return
+            return None
         arm = self._by_names.get(m.names) or self._arm_for(m.names)
         if arm is None or len(m.position) != len(m.names):
             self.errors += 1
-            return
-        self.writer.write(TF, arm.tf(m.stamp_ns, m.position), log_time)
+            return None
         self.written += 1
+        return arm.tf(m.stamp_ns, m.position)
+
+    def on_joint_states(self, data: bytes, log_time: int) -> None:
+        """Write the /tf of one ``/joint_states`` message at ``log_time`` (:meth:`tf_of`)."""
+        tf = self.tf_of(data)
+        if tf is not None:
+            self.writer.write(TF, tf, log_time)
 
 
 def decode_string(data: bytes) -> str:

@@ -74,7 +74,7 @@ from tsmc_ros.io.loss import (CONTROLLER_STATE_TOPICS, SAMPLE_TOPICS, LossLedger
                            summary_text)
 from tsmc_ros.nodes.node_cli import (DEMOTIONS, StopFlag, demote, init_rclpy, message_class,
                                      parse_node_args)
-from tsmc_ros.io.tf import ArmTf, JointStatesToTf
+from tsmc_ros.io.tf import TF, ArmTf, JointStatesToTf
 
 READY_TEXT = 'tsmc_recorder: ready, recording {n} topics to {path}'
 MATCHED_TEXT = 'tsmc_recorder: matched {topic} publishers={n}'
@@ -213,18 +213,18 @@ class Recorder(Node):
         self.max_matched: dict[str, int] = {t: 0 for t in self.types}
         self.ledger = LossLedger(self.period_ns)
         self.subs: list[Any] = []
-        self._handlers = [self._make_handler(t) for t in self.types]
+        self._intakes = [self._make_intake(t) for t in self.types]
         self._last_log = [0] * len(self.types)     # the tap: each topic's last log time
         # tap: the subscriptions' node is never spun (their callbacks never run); their
         # message-lost events move to this node, whose executor runs them
         self._tap = Node('_' + self.get_name() + '_tap', namespace=self.get_namespace(),
                          start_parameter_services=False, enable_rosout=False) \
             if self.intake == 'tap' else None
-        for t, ty, handle in zip(self.types, self.types.values(), self._handlers):
+        for t, ty, intake in zip(self.types, self.types.values(), self._intakes):
             qos = self._subscription_qos(t)
             ev = SubscriptionEventCallbacks(message_lost=self._lost_cb(t))
             owner = self._tap or self
-            sub = owner.create_subscription(message_class(ty, t), t, self._callback(handle),
+            sub = owner.create_subscription(message_class(ty, t), t, self._callback(intake),
                                             qos, raw=True, event_callbacks=ev)
             if self._tap is not None:
                 for h in sub.event_handlers:
@@ -280,79 +280,103 @@ class Recorder(Node):
                 if p.node_name != self.get_name()]
 
     # -- messages ---------------------------------------------------------------------------
-    def _make_handler(self, topic: str) -> Any:
-        """``handle(data, info, log_time)``: write one message and account for it."""
+    def _make_intake(self, topic: str) -> Any:
+        """``intake(log_times, datas, infos)``: account for a run of messages of ``topic`` (in
+        arrival order) and return what to write, ``(log_time, topic, data)`` in that order
+        (/tf after each /joint_states). One call per topic and batch (the tap) or per message
+        (callbacks): the per-message work is what the recorder's CPU goes into at 1 kHz."""
         w = self.writer
         is_js = topic == topics.JOINT_STATES
         is_diag = topic == topics.DIAGNOSTICS
         sample = topic in SAMPLE_TOPICS
         received = self.received
         types = self.types
-        to_tf = self.tf.on_joint_states if is_js and self.tf is not None else None
+        tf_of = self.tf.tf_of if is_js and self.tf is not None else None
         ledger = self.ledger
         last_source = self.last_source_ns
+        period = self.period_ns
 
-        def handle(data: bytes, info: dict[str, Any], now: int) -> None:
+        def intake(times: list[int], datas: list[bytes], infos: list[dict[str, Any]]
+                   ) -> list[tuple[int, str, bytes]]:
             if topic not in w.topics:
                 w.add_topic(topic, types[topic], self._offered(topic))
-            w.write(topic, data, now)
-            received[topic] += 1
-            last_source[topic] = info['source_timestamp']
-            seq = info['publication_sequence_number']
+            received[topic] += len(datas)
+            last_source[topic] = infos[-1]['source_timestamp']
+            out = [(t, topic, d) for t, d in zip(times, datas)]
             if is_diag:
-                self._on_diagnostics(data, seq)
-            else:
-                new = ledger.message(topic, seq)
-                if new is not None:
-                    self._label(new)
-            if sample:
-                s = header_stamp_ns(data)
-                ledger.stamp(topic, s)
-                if is_js:
-                    if self.last_js >= 0 and s > self.last_js:
-                        missing = round((s - self.last_js) / self.period_ns) - 1
+                for d, info in zip(datas, infos):
+                    self._on_diagnostics(d, info['publication_sequence_number'])
+                return out
+            for new in ledger.messages(topic, [i['publication_sequence_number'] for i in infos]):
+                self._label(new)
+            if not sample:
+                return out
+            stamps = list(map(header_stamp_ns, datas))
+            ledger.stamps(topic, stamps)
+            if not is_js:
+                return out
+            last = self.last_js
+            for s in stamps:
+                if s > last:
+                    if last >= 0:
+                        missing = round((s - last) / period) - 1
                         if missing > 0:
                             self.gaps += missing
-                    if s > self.last_js:
-                        self.last_js = s
-                    if to_tf is not None:
-                        to_tf(data, now)
-        return handle
+                    last = s
+            self.last_js = last
+            if tf_of is None:
+                return out
+            both = []
+            for e in out:
+                both.append(e)
+                tf = tf_of(e[2])
+                if tf is not None:
+                    both.append((e[0], TF, tf))
+            return both
+        return intake
 
-    @staticmethod
-    def _callback(handle: Any) -> Any:
+    def _callback(self, intake: Any) -> Any:
         """The executor callback of ``intake: callbacks`` (never called in a tap)."""
+        write = self.writer.write_many
+
         def cb(*args: Any) -> None:
             # (msg, info): rclpy's EventsExecutor (7.1.x) hands a message-info callback one
             # (msg, info) tuple, the other executors two arguments.
             data, info = args[0] if len(args) == 1 else args
-            handle(data, info, time.time_ns())
+            write(intake([time.time_ns()], [data], [info]))
         cb.__signature__ = _TWO     # type: ignore[attr-defined]  # rclpy: pass message info
         return cb
 
     def take(self) -> int:
         """The tap: take every message the subscriptions hold, write them in reception order
         (a stable sort: each topic keeps its own order); the number taken."""
-        batch: list[tuple[int, int, bytes, dict[str, Any]]] = []
+        batch: list[tuple[int, str, bytes]] = []
         last = self._last_log
+        taken = 0
         for i, sub in enumerate(self.subs):
             if sub is None:
                 continue
             h, ty, t_last = sub.handle, sub.msg_type, last[i]
+            times: list[int] = []
+            datas: list[bytes] = []
+            infos: list[dict[str, Any]] = []
             with h:
                 while (r := h.take_message(ty, True)) is not None:
                     # a repaired message is delivered in order but stamped when it came,
                     # after its successors: the log time stays increasing along the topic
                     t = r[1]['received_timestamp'] or time.time_ns()
                     t_last = t if t > t_last else t_last + 1
-                    batch.append((t_last, i, r[0], r[1]))
+                    times.append(t_last)
+                    datas.append(r[0])
+                    infos.append(r[1])
             last[i] = t_last
+            if datas:
+                taken += len(datas)
+                batch += self._intakes[i](times, datas, infos)
         if len(batch) > 1:
-            batch.sort(key=itemgetter(0))     # the log time
-        handlers = self._handlers
-        for now, i, data, info in batch:
-            handlers[i](data, info, now)
-        return len(batch)
+            batch.sort(key=itemgetter(0))     # the log time (stable: each topic in its order)
+        self.writer.write_many(batch)
+        return taken
 
     def _destroy(self, i: int) -> None:
         """Stop subscription ``i``, after writing what its history still holds (a tap)."""
