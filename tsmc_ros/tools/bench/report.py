@@ -223,7 +223,26 @@ FIXES = [
     '1 ns, 11 us. Driver and controller take `timer_slack_ns` (default 0, the platform\'s): in '
     '30 s realtime runs beside the recorder, twice each, composed 2.1, 0.25 % (1 ns) against '
     '1.8, 1.15 % (default), separate processes 2.4, 3.3 % against 1.3, 1.6 %: not kept as the '
-    'default; the suite measures it on its own row.', '']
+    'default; the suite measures it on its own row.',
+    '- the tap still accounted for each message with a call per message (ledger sequence and '
+    'stamp, /tf, the writer\'s file and split checks). It now hands each topic\'s batch to '
+    'one call (`LossLedger.messages`: one pass when the batch continues its stream, the normal '
+    'case) and writes the sorted batch with `BagWriter.write_many` (tests: batches account as '
+    'single messages do, and write the same bytes). The recorder\'s Python work on a real '
+    "bag's 197396 messages, without DDS: 4.43 -> 3.95 us per message (3.5 -> 3.2 % of a core at "
+    '8000 messages/s). In 30 s realtime runs, three each alternating with the previous commit '
+    '(2026-12-25, a noisy VM: misses 2-23 % on both sides): recorder 18.8, 18.9, 15.9 -> 16.0, '
+    '16.9, 17.2 % of a core; 0 messages lost in all six.',
+    '- driver and controller take `cpu_affinity` (every thread of the process on one CPU; -1, '
+    'the default, leaves the kernel\'s choice). The suite measures them pinned apart (driver '
+    'on CPU 0, controller on CPU 1, the recorder free) on its own row. In lockstep, four 10 s '
+    'runs alternating (2026-12-25): pinned apart 2534, 2973 steps/s against 2825, 3353 '
+    'unpinned; both on one CPU 2405, 2866 against 2553, 2476: no gain beyond the spread.',
+    '- the peak-RSS rows (item 8) were wait4\'s `ru_maxrss`, which Linux seeds with the '
+    "parent's peak across fork and exec: every row was at least the bench process's own RSS "
+    'and grew run after run (122 -> 173 MB). Each child is now measured by its own `VmHWM`, '
+    'sampled while it runs (a child of 50 MB started by a parent of 316 MB: 315.5 MB before, '
+    '60.6 MB now).', '']
 
 
 def limits(rows: list[Row], busy: float) -> list[str]:
@@ -302,11 +321,13 @@ def limits(rows: list[Row], busy: float) -> list[str]:
     if missed('recorder: CPU share of one core'):
         cpu = med['recorder: CPU share of one core']
         out.append(
-            f'- (5) recorder {cpu:.1f} % of a core: taking the ~8000 messages/s out of the '
-            'middleware is ~9 % here by itself (a recorder that only takes them, written '
-            'nowhere); the rest is Python per message: the MCAP record and its index entry, the '
-            'loss ledger (sequence number, header stamp) and, for every /joint_states, the /tf '
-            'it derives (forward kinematics and a TFMessage encoded).')
+            f'- (5) recorder {cpu:.1f} % of a core: most of it is the middleware. Per thread '
+            '(/proc/<pid>/task, one 25 s realtime run, 2026-12-25, the recorder at 15.1 %): '
+            "Fast DDS's shared-memory receive thread 4.2 %, its event thread 0.3 %, the Python "
+            'thread 10.6 %, of which the package\'s own work per message (accounting, /tf, MCAP '
+            'record, compression) is ~3.2 % (3.95 us per message, timed on a bag\'s messages '
+            'without DDS) and the rest is rclpy taking the ~8000 messages/s out of the '
+            'subscriptions. Below ~12 % needs a reader that is not rclpy.')
     if missed('metrics: JointState messages decoded per second'):
         out.append('- (7) metrics: chunk scanning is a Python loop over every record (all topics '
                    'of the bag); decoding is column-wise numpy.')
