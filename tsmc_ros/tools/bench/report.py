@@ -146,7 +146,7 @@ def render(rows: list[Row], cfg: BenchConfig, m0: dict[str, Any], m1: dict[str, 
               'the loss report at 25 and 250 s and the rest at 25 s. Each ratio row divides a '
               'piece\'s time by its time at a tenth of the length: linear work gives ~10 (less '
               'where a fixed cost shows), quadratic ~100.', '']
-    lines += limits(rows, busy)
+    lines += limits(rows, busy, steal)
     return '\n'.join(lines) + '\n'
 
 
@@ -245,7 +245,7 @@ FIXES = [
     '60.6 MB now).', '']
 
 
-def limits(rows: list[Row], busy: float) -> list[str]:
+def limits(rows: list[Row], busy: float, steal: float = math.nan) -> list[str]:
     """'What limits it' for every missed target, from this run's medians and the profiles
     taken while writing the benchmark (FIXES)."""
     med = {r.name: r.median for r in rows}
@@ -260,6 +260,17 @@ def limits(rows: list[Row], busy: float) -> list[str]:
     ref = med.get('reference (paper sinusoids) per sample, median', math.nan)
     load = (f'The machine was {100 * busy:.0f} % busy during the run (other work included), '
             'so every Python-bound number here is slower than on an idle core.')
+    bare = med.get('bare loop: miss rate', math.nan)
+    # the platform's own stalls, this run: what no setting of the package can remove
+    stalls = (f'In this run the bare loop itself missed {bare:.3f} % of its deadlines'
+              + (f' and the hypervisor took {100 * steal:.1f} % of the CPU time (steal)'
+                 if steal == steal else '') + ': a vCPU taken away for a millisecond stops '
+              'the loop whatever its priority. ')
+    fifo_gap = med.get('SCHED_FIFO: realtime miss rate - bare miss rate', math.nan)
+    fifo_text = ('SCHED_FIFO (sched_priority) removed most of the competition in this run '
+                 f'({fifo_gap:.2f} pp). ' if fifo_gap <= 1.0 else
+                 f'SCHED_FIFO (sched_priority) did not remove it in this run ({fifo_gap:.2f} pp '
+                 'above its own bare loop). ') if fifo_gap == fifo_gap else ''
     if missed('lockstep / ping-pong ceiling'):
         rtt = med.get('ping-pong (CDR bytes) round trip p50', math.nan)
         first = med.get('lockstep step, first part: sample out -> its command in (median)',
@@ -305,15 +316,14 @@ def limits(rows: list[Row], busy: float) -> list[str]:
                 'driver, the controller or the recorder (which shares the 2 cores) plus the '
                 'response time (sample out -> command in) exceeds 0.8 ms, so its miss rate '
                 'includes the tail of the bare loop\'s jitter below 0.8 ms. '
-                + ('SCHED_FIFO (sched_priority) removes most of the competition. '
-                   if not prefix else 'What remains is the jitter tail itself. ') + load)
+                + (fifo_text if not prefix else '') + stalls + load)
     if missed('realtime composed miss rate - bare miss rate'):
         gap = med['realtime composed miss rate - bare miss rate']
         out.append(
             f'- (4, composed) {gap:.2f} pp above the bare loop: driver and controller share one '
             'interpreter, so the answer to a sample waits for whatever Python work of the driver '
             'holds it (its plant step, its publishes), and the two no longer run on two cores; '
-            'beyond that, the jitter tail above. ' + load)
+            'beyond that, the jitter tail above. ' + stalls + load)
     if missed('recorder: drops (all package topics, 1 kHz)'):
         out.append(
             '- (5) recorder drops: messages published by the driver that the bag lacks; at 1 kHz '
