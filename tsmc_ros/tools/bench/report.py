@@ -232,7 +232,9 @@ FIXES = [
     "bag's 197396 messages, without DDS: 4.43 -> 3.95 us per message (3.5 -> 3.2 % of a core at "
     '8000 messages/s). In 30 s realtime runs, three each alternating with the previous commit '
     '(2026-12-25, a noisy VM: misses 2-23 % on both sides): recorder 18.8, 18.9, 15.9 -> 16.0, '
-    '16.9, 17.2 % of a core; 0 messages lost in all six.',
+    '16.9, 17.2 % of a core; 0 messages lost in all six. The callbacks intake goes through '
+    'the same code with batches of one, which costs it more per message than before (offline '
+    '5.6-7.4 against 4.4 us): its lever row carries that.',
     '- driver and controller take `cpu_affinity` (every thread of the process on one CPU; -1, '
     'the default, leaves the kernel\'s choice). The suite measures them pinned apart (driver '
     'on CPU 0, controller on CPU 1, the recorder free) on its own row. In lockstep, four 10 s '
