@@ -68,6 +68,7 @@ EXPECTED_ROWS = [
           'deadline-miss rate'),
     ('4', 'lever: the same, realtime miss rate - bare miss rate (timer slack)'),
     ('4', 'lever: driver and controller with gc_freeze:=false: realtime deadline-miss rate'),
+    ('4', 'lever: the same, realtime miss rate - bare miss rate (gc_freeze off)'),
     ('4', 'lever: the same, driver overruns'),
     ('5', 'recorder: drops (all package topics, 1 kHz)'),
     ('5', 'recorder: CPU share of one core'),

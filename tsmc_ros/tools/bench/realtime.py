@@ -179,8 +179,8 @@ def rows(reps: list[Rep], cfg: BenchConfig) -> list[Row]:
                      'pinned'),
         *_lever_rows(reps, 'realtime_slack', 'driver and controller with timer_slack_ns:=1 '
                      '(Linux: 50 us)', 'timer slack', cpu=False),
-        Row('4', 'lever: driver and controller with gc_freeze:=false: realtime deadline-miss '
-            'rate', '%', col(lambda r: 100 * r['realtime_gc_off']['miss_rate']), fmt='.3f'),
+        *_lever_rows(reps, 'realtime_gc_off', 'driver and controller with gc_freeze:=false',
+                     'gc_freeze off', cpu=False),
         Row('4', 'lever: the same, driver overruns', '',
             col(lambda r: r['realtime_gc_off']['counts'].get('overruns', 0)), fmt='.0f'),
     ]
