@@ -638,8 +638,7 @@ def main(argv: list[str] | None = None) -> int:
         node.get_logger().info(set_realtime_priority(node.dp.sched_priority))
         node.get_logger().info(freeze_gc(node.dp.gc_freeze))
         node.get_logger().info(set_timer_slack(node.dp.timer_slack_ns))
-        node.get_logger().info(set_cpu_affinity(
-            [node.dp.cpu_affinity] if node.dp.cpu_affinity >= 0 else []))
+        node.get_logger().info(set_cpu_affinity(node.dp.cpu_affinity))
         return node.run(ex)
     finally:
         teardown(ex, node)

@@ -158,14 +158,11 @@ class LossLedger:
             cur.last = seqs[-1]
             cur.received += len(seqs)
             return []
-        return [s for s in map(lambda q: self.message(topic, q), seqs) if s is not None]
+        return [s for q in seqs if (s := self.message(topic, q)) is not None]
 
     def stamp(self, topic: str, stamp_ns: int) -> None:
         """Record the header stamp of a message on one of :data:`SAMPLE_TOPICS`."""
-        st = self._stamps.get(topic)
-        if st is None or st.off or stamp_ns < 0 or stamp_ns % self.period_ns:
-            return
-        st.add(stamp_ns // self.period_ns)
+        self.stamps(topic, [stamp_ns])
 
     def stamps(self, topic: str, stamps_ns: list[int]) -> None:
         """:meth:`stamp` of each of ``stamps_ns`` (one topic, in arrival order)."""

@@ -81,8 +81,7 @@ def main(argv: list[str] | None = None) -> int:
         slack = [s for s in (driver.dp.timer_slack_ns, ctrl.p.timer_slack_ns) if s]
         driver.get_logger().info(set_timer_slack(min(slack) if slack else 0))
         # one process: the CPUs either node asks for (none: the kernel's choice)
-        driver.get_logger().info(set_cpu_affinity(
-            [c for c in (driver.dp.cpu_affinity, ctrl.p.cpu_affinity) if c >= 0]))
+        driver.get_logger().info(set_cpu_affinity(driver.dp.cpu_affinity, ctrl.p.cpu_affinity))
         rc = driver.run(ex)      # ends with the driver's flush and final announcement
         # Then the controller's: its writers must deliver the run's tail before they go away.
         ctrl.flush_on_exit()

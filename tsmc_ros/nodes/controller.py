@@ -562,8 +562,7 @@ def main(argv: list[str] | None = None) -> int:
         node.get_logger().info(set_realtime_priority(node.p.sched_priority))
         node.get_logger().info(freeze_gc(node.p.gc_freeze))
         node.get_logger().info(set_timer_slack(node.p.timer_slack_ns))
-        node.get_logger().info(set_cpu_affinity(
-            [node.p.cpu_affinity] if node.p.cpu_affinity >= 0 else []))
+        node.get_logger().info(set_cpu_affinity(node.p.cpu_affinity))
         try:
             # spin_once in a loop, not spin(): EventsExecutor.spin() in rclpy 7.1.6 does not
             # return when SIGINT/SIGTERM shut the context down; spin_once raises then.

@@ -154,15 +154,15 @@ def set_timer_slack(ns: int) -> str:
     return f'timer slack {ns} ns for {len(tids)} threads'
 
 
-def set_cpu_affinity(cpus: Iterable[int]) -> str:
+def set_cpu_affinity(*cpus: int) -> str:
     """Pin every thread of this process (the loop's, the executor's, the middleware's; later
     threads inherit it) to ``cpus``, so that two loop processes on a machine with 2 or more
     cores can be kept apart (each on its own core, the middleware's receive threads beside
-    their loop). An empty ``cpus`` (every node's ``cpu_affinity`` -1) leaves the kernel's
-    choice. The caller checked the values (:func:`check_process_options`); where the platform
-    refuses, nothing changes and the returned text, for the log, says so. Measured:
-    docs/BENCHMARKS.md, item 4."""
-    want = sorted(set(cpus))
+    their loop). ``cpus`` are the nodes' ``cpu_affinity`` values; -1 asks for none, and none
+    asked for leaves the kernel's choice. The caller checked the values
+    (:func:`check_process_options`); where the platform refuses, nothing changes and the
+    returned text, for the log, says so. Measured: docs/BENCHMARKS.md, item 4."""
+    want = sorted({c for c in cpus if c >= 0})
     if not want:
         return 'cpu affinity: the kernel\'s choice (cpu_affinity -1)'
     try:
