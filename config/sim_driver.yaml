@@ -13,6 +13,8 @@ sim_driver:
     watchdog_timeout: 0.005     # s without a valid command -> current zeroed (5 periods)
     lockstep_timeout: 1.0       # lockstep: wall s to wait for a sample's command
     lockstep_retries: 3         # lockstep: re-publications of the sample within that wait
+    lockstep_busy_wait: 0.0     # lockstep: wall s of each wait for a command spent polling
+                                # for it (one core busy) before blocking; 0 = block at once
     startup_timeout: 30.0       # wall s to wait for discovery (and, lockstep, the first command)
     wait_for_subscribers: 1     # matched /joint_states subscribers needed before sample 0
     wait_for_recorder: false    # also wait for matched readers of /clock and the ground truth

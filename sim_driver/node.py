@@ -52,7 +52,7 @@ from tsmc_ros.errors import MessageError, ParameterError, PlantDivergedError, Ts
 from tsmc_ros.nodes.node_cli import (MATCHED, check_process_options, init_rclpy,
                                      flush_publishers, parse_node_args, freeze_gc, reliable_qos,
                                      set_cpu_affinity, set_realtime_priority, set_timer_slack,
-                                     teardown, wait_matched_subscribers)
+                                     poll_subscription, teardown, wait_matched_subscribers)
 
 MODES = ('lockstep', 'realtime')
 SPIN_OVERHEAD_S = 100e-6   # spin_once(timeout) overshoots by ~0.1 ms here: aim that much early
@@ -82,6 +82,7 @@ class DriverParams:
     watchdog_timeout: float = _default('watchdog_timeout')  # sim s without a valid command
     lockstep_timeout: float = _default('lockstep_timeout')  # wall s per sample
     lockstep_retries: int = _default('lockstep_retries')    # re-publications within that
+    lockstep_busy_wait: float = _default('lockstep_busy_wait')  # wall s polled first
     startup_timeout: float = _default('startup_timeout')    # wall s: discovery, first command
     wait_for_subscribers: int = _default('wait_for_subscribers')  # before sample 0; 0 = none
     wait_for_recorder: bool = _default('wait_for_recorder')  # readers of /clock, ground truth
@@ -99,7 +100,7 @@ class DriverParams:
         if self.mode not in MODES:
             raise ParameterError(f'mode must be one of {MODES}, got {self.mode!r}')
         for name in ('duration', 'watchdog_timeout', 'lockstep_timeout', 'startup_timeout',
-                     'diagnostics_period', 'tf_rate', 'discovery_wait'):
+                     'diagnostics_period', 'tf_rate', 'discovery_wait', 'lockstep_busy_wait'):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ParameterError(f'{name} must be finite and >= 0 s, got {v}')
@@ -178,6 +179,7 @@ class SimDriver(Node):
         self._names = frozenset(names)
         self._index = {nm: i for i, nm in enumerate(names)}
         self._period_ns = self.pp.period_ns
+        self._busy_ns = int(round(self.dp.lockstep_busy_wait * 1e9))
 
         qos, wqos = reliable_qos(topics.DEPTH_1KHZ), reliable_qos(topics.DEPTH_REPAIR)
         self._pub_clock = self.create_publisher(Clock, topics.CLOCK, wqos)
@@ -455,6 +457,10 @@ class SimDriver(Node):
         start = time.perf_counter_ns()
         end = start + int(total_s * 1e9)
         nxt = start + slice_ns
+        if self._busy_ns:
+            # poll first: the core stays awake and the step after the command runs hot
+            poll_subscription(self._sub_cmd, self._on_command, min(start + self._busy_ns, nxt),
+                              lambda: self._cmd_ready or self._stop or self._reset_req)
         while True:
             self._spin_until(ex, min(nxt, end))
             if self._cmd_ready or self._stop or self._reset_req:

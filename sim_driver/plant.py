@@ -53,6 +53,7 @@ DISTURBANCE_TYPES = ('none', 'sine', 'step', 'pulse', 'noise')
 # Keys of config/sim_driver.yaml that belong to the driver node, not to the plant.
 DRIVER_KEYS = frozenset({
     'mode', 'duration', 'seed', 'watchdog_timeout', 'lockstep_timeout', 'lockstep_retries',
+    'lockstep_busy_wait',
     'startup_timeout', 'wait_for_subscribers', 'wait_for_recorder', 'discovery_wait', 'deadline',
     'publish_velocity',
     'diagnostics_period', 'sched_priority', 'gc_freeze', 'timer_slack_ns', 'cpu_affinity',

@@ -321,6 +321,7 @@ BAD_PARAMETERS: list[tuple[str, list[str], str]] = [
     ('sim-driver', ['watchdog_timeout:=-1.0'], 'watchdog_timeout'),
     ('sim-driver', ['deadline:=1.5'], 'deadline'),
     ('sim-driver', ['lockstep_retries:=-1'], 'lockstep_retries'),
+    ('sim-driver', ['lockstep_busy_wait:=-0.001'], 'lockstep_busy_wait'),
     ('sim-driver', ['duration:=abc'], 'duration'),
     ('sim-driver', ['no_such_parameter:=1'], 'no_such_parameter'),
     ('sim-driver', ['current_limit:=[5.0, -5.0, 5.0]'], 'current_limit'),

@@ -25,6 +25,11 @@ EXPECTED_ROWS = [
     ('1', 'lockstep, separate processes: real-time factor'),
     ('1', 'ceiling: rclpy ping-pong JointState as CDR bytes (as the nodes), 2 processes'),
     ('1', 'lockstep / ping-pong ceiling'),
+    ('1', 'lever: the driver polls 0.5 ms for each command before it blocks '
+          '(lockstep_busy_wait): lockstep'),
+    ('1', 'the same lever: ping-pong with the ping polling the same way'),
+    ('1', 'the same lever: lockstep / its ping-pong'),
+    ('1', 'the same lever: lockstep / lockstep without it'),
     ('1', 'for reference: rclpy ping-pong with message objects'),
     ('1', 'lockstep / message-object ping-pong'),
     ('2', 'lockstep, composed (one process)'),
@@ -88,6 +93,7 @@ EXPECTED_ROWS = [
 ]
 MEMORY = ['ping-pong (cdr): ping', 'ping-pong (cdr): pong', 'ping-pong (msg): ping',
           'ping-pong (msg): pong', 'lockstep: sim_driver', 'lockstep: controller',
+          'lockstep (lockstep_busy_wait): sim_driver', 'ping-pong (cdr, busy wait): ping',
           'composed: driver + controller', 'in-process backend', 'in-process backend (puma560)',
           'realtime: sim_driver',
           'realtime: controller', 'realtime: recorder', 'metrics', 'bare deadline loop',

@@ -166,12 +166,14 @@ def test_lockstep_is_deterministic_and_equals_in_process(ros_context: Any, ros_e
                                                          ) -> None:
     K = 200
     runs = []
-    for run in range(2):
+    for run in range(3):
         c = Controller(ros_context, answer_all)
-        # The second run takes the shipped YAML as a params file: the same defaults.
-        pf = str(config_path('sim_driver')) if run else ''
+        # The second run takes the shipped YAML as a params file: the same defaults. The third
+        # polls for each command (lockstep_busy_wait) before it blocks: the same run.
+        pf = str(config_path('sim_driver')) if run == 1 else ''
+        busy = ('lockstep_busy_wait:=0.002',) if run == 2 else ()
         try:
-            out = c.run(driver(ros_env, f'duration:={K * 1e-3}', params_file=pf))
+            out = c.run(driver(ros_env, f'duration:={K * 1e-3}', *busy, params_file=pf))
         finally:
             c.close()
         assert 'stopped at sample 200' in out, out
@@ -184,6 +186,7 @@ def test_lockstep_is_deterministic_and_equals_in_process(ros_context: Any, ros_e
     expected = replay_in_process([command(k) for k in range(K)])
     for k in range(K + 1):
         assert np.array_equal(runs[0][k], runs[1][k]), k           # bit-identical reruns
+        assert np.array_equal(runs[0][k], runs[2][k]), k           # polled: the same run
         assert np.array_equal(runs[0][k], expected[k]), k          # = in-process backend
     assert np.max(np.abs(expected[-1][:3])) > 1e-3                 # the arm did move
 
@@ -397,3 +400,47 @@ def test_divergence_stops_the_driver_with_an_error(ros_context: Any, ros_env: di
     # Nothing non-finite was published: only sample 0 (and its re-publications) went out.
     assert sorted(c.gt) == [0]
     assert all(np.isfinite(m.position).all() for m in c.js.values())
+
+
+def test_poll_subscription_takes_in_order_and_leaves_the_rest_to_the_executor(
+        ros_context: Any) -> None:
+    """The driver's busy wait (lockstep_busy_wait): messages polled straight from the history
+    come in order, stop when ``done``, and the executor then delivers the rest, none twice."""
+    from tsmc_ros.io.cdr import JointStateDecoder, JointStateEncoder
+    from tsmc_ros.nodes.node_cli import poll_subscription
+    dec, enc = JointStateDecoder(), JointStateEncoder(NAMES, (0, 0, 3))
+    pub_node = rclpy.create_node('poll_pub', context=ros_context)
+    sub_node = rclpy.create_node('poll_sub', context=ros_context)
+    by_callback: list[int] = []
+    sub = sub_node.create_subscription(JointState, '/poll_test',
+                                       lambda raw: by_callback.append(dec.decode(raw).stamp_ns),
+                                       QOS, raw=True)
+    pub = pub_node.create_publisher(JointState, '/poll_test', QOS)
+    ex = EventsExecutor(context=ros_context)
+    ex.add_node(sub_node)
+    ex.add_node(pub_node)
+    try:
+        end = time.monotonic() + 10.0
+        while pub.get_subscription_count() < 1 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        assert pub.get_subscription_count() == 1
+        for k in range(5):
+            pub.publish(enc.encode(k, (), (), [float(k)] * 3))
+        polled: list[int] = []
+        n = poll_subscription(sub, lambda raw: polled.append(dec.decode(raw).stamp_ns),
+                              time.perf_counter_ns() + 5_000_000_000, lambda: len(polled) >= 2)
+        assert n == 2 and polled == [0, 1]
+        end = time.monotonic() + 10.0
+        while len(by_callback) < 3 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        for _ in range(5):                  # the events of the polled two find nothing
+            ex.spin_once(timeout_sec=0.02)
+        assert by_callback == [2, 3, 4]
+        # nothing there: it returns at the deadline, not before
+        t0 = time.perf_counter_ns()
+        assert poll_subscription(sub, polled.append, t0 + 20_000_000, lambda: False) == 0
+        assert time.perf_counter_ns() - t0 >= 20_000_000 and polled == [0, 1]
+    finally:
+        ex.shutdown()
+        pub_node.destroy_node()
+        sub_node.destroy_node()

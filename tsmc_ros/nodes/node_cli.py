@@ -314,6 +314,28 @@ def wait_matched_subscribers(node: Any, executor: Any, publishers: Iterable[Any]
         executor.spin_once(timeout_sec=0.01)
 
 
+def poll_subscription(sub: Any, on_raw: Callable[[bytes], None], until_ns: int,
+                      done: Callable[[], bool]) -> int:
+    """Busy-wait: take ``sub``'s messages (CDR bytes) straight from its history and hand each
+    to ``on_raw`` until ``done()`` or ``time.perf_counter_ns() >= until_ns``; the number taken.
+
+    Why: a process that blocks between lockstep steps lets its vCPU halt, and every step then
+    starts from cold caches (the plant step timed ~3x its hot figure here). An empty take
+    costs ~0.7 us, an ``EventsExecutor.spin_once(0)`` ~90 us. ``sub`` may also be on an
+    EventsExecutor: its event for a message taken here finds nothing and calls no callback.
+    The process's other callbacks (services, timers) wait until the executor spins again.
+    """
+    h, ty, pc = sub.handle, sub.msg_type, time.perf_counter_ns
+    taken = 0
+    with h:
+        while not done() and pc() < until_ns:
+            r = h.take_message(ty, True)
+            if r is not None:
+                taken += 1
+                on_raw(r[0])
+    return taken
+
+
 # -- message classes of type names (replay publishes, the recorder subscribes by name) ------
 
 #: A ROS 2 interface type name as bags store it: ``package/msg/Name`` (``srv``/``action`` for

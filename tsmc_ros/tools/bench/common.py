@@ -28,6 +28,7 @@ class BenchConfig:
     pingpong_count: int = 10000          # round trips
     compute_samples: int = 3000          # samples timed per controller, item 6
     fifo_priority: int = 20              # item 4 again with sched_priority (SCHED_FIFO)
+    busy_wait: float = 0.0005            # item 1 again with the driver's lockstep_busy_wait
     closecost_long: bool = False         # item 9 also records and reads a 2500 s bag
     quick: bool = False
 

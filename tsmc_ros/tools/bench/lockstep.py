@@ -10,19 +10,22 @@ from tsmc_ros.tools.bench.driver import ctrl_args, driver_params, driver_result
 from tsmc_ros.tools.bench.stats import Rep, Row, column
 
 
-def measure(runner: Runner, r: int) -> dict[str, Any]:
-    res = runner.workdir / f'lockstep{r}.json'
+def measure(runner: Runner, r: int, busy_wait: float = 0.0) -> dict[str, Any]:
+    """One lockstep run; ``busy_wait`` (s): the driver's ``lockstep_busy_wait`` (0: default)."""
+    res = runner.workdir / f'lockstep{"_busy" if busy_wait else ""}{r}.json'
     ctrl = runner.start('controller', ['controller', *ctrl_args()])
     try:
         drv = runner.role('sim_driver', 'driver', res, '--', *driver_params(
-            'lockstep', runner.cfg.lockstep_duration, 1))
+            'lockstep', runner.cfg.lockstep_duration, 1),
+            *(['-p', f'lockstep_busy_wait:={busy_wait!r}'] if busy_wait else []))
         drv.wait(600.0)
         check(drv, 'lockstep sim_driver')
     finally:
         ctrl.stop()
     check(ctrl, 'lockstep controller')
-    runner.record_mem(drv, 'lockstep: sim_driver')
-    runner.record_mem(ctrl, 'lockstep: controller')
+    lever = ' (lockstep_busy_wait)' if busy_wait else ''
+    runner.record_mem(drv, f'lockstep{lever}: sim_driver')
+    runner.record_mem(ctrl, f'lockstep{lever}: controller')
     return driver_result(res)
 
 
@@ -47,6 +50,15 @@ def rows(reps: list[Rep], cfg: BenchConfig) -> list[Row]:
             col(lambda r: r['lockstep']['split']['out_to_cmd']), fmt='.0f'),
         Row('1', 'lockstep step, second part: command in -> next sample out (median)', 'us',
             col(lambda r: r['lockstep']['split']['cmd_to_next']), fmt='.0f'),
+        Row('1', f'lever: the driver polls {1e3 * cfg.busy_wait:g} ms for each command before '
+            'it blocks (lockstep_busy_wait): lockstep', 'steps/s',
+            col(lambda r: r['lockstep_busy']['rate']), fmt='.0f'),
+        Row('1', 'the same lever: ping-pong with the ping polling the same way', 'round trips/s',
+            col(lambda r: r['pingpong_busy']['rate']), fmt='.0f'),
+        Row('1', 'the same lever: lockstep / its ping-pong', 'ratio',
+            col(lambda r: r['lockstep_busy']['rate'] / r['pingpong_busy']['rate']), fmt='.2f'),
+        Row('1', 'the same lever: lockstep / lockstep without it', 'ratio',
+            col(lambda r: r['lockstep_busy']['rate'] / r['lockstep']['rate']), fmt='.2f'),
         Row('1', 'for reference: rclpy ping-pong with message objects', 'round trips/s',
             col(lambda r: ceiling(r, 'msg')), fmt='.0f'),
         Row('1', 'ping-pong (message objects) round trip p50', 'us',

@@ -98,11 +98,13 @@ def role_pong(result: Path, argv: list[str]) -> int:
 def role_ping(result: Path, argv: list[str]) -> int:
     """``count`` round trips JointState -> JointState, each waited for as the driver waits.
 
-    argv: count, transport (``msg`` or ``cdr``, as :func:`role_pong`).
+    argv: count, transport (``msg`` or ``cdr``, as :func:`role_pong`) and, optionally, the
+    driver's ``lockstep_busy_wait`` (s): each reply is then polled for that long before the
+    executor waits, as the driver polls for its command (``cdr`` only).
     """
     import rclpy
     from rclpy.experimental import EventsExecutor
-    from tsmc_ros.nodes.node_cli import init_rclpy
+    from tsmc_ros.nodes.node_cli import init_rclpy, poll_subscription
     from sensor_msgs.msg import JointState
 
     from tsmc_ros.io import cdr
@@ -111,6 +113,9 @@ def role_ping(result: Path, argv: list[str]) -> int:
 
     count = int(argv[0])
     use_cdr = len(argv) > 1 and argv[1] == 'cdr'
+    busy_ns = int(round(float(argv[2]) * 1e9)) if len(argv) > 2 else 0
+    if busy_ns and not use_cdr:
+        raise ValueError('a busy wait is measured over the cdr transport only')
     init_rclpy('tsmc bench ping')
     node = rclpy.create_node('tsmc_bench_ping')
     qos = _ros_qos()
@@ -126,9 +131,9 @@ def role_ping(result: Path, argv: list[str]) -> int:
         got[0] = dec.decode(raw).stamp_ns
 
     if use_cdr:
-        node.create_subscription(JointState, PONG, on_pong_cdr, qos, raw=True)
+        sub = node.create_subscription(JointState, PONG, on_pong_cdr, qos, raw=True)
     else:
-        node.create_subscription(JointState, PONG, on_pong, qos)
+        sub = node.create_subscription(JointState, PONG, on_pong, qos)
     ex = EventsExecutor(context=node.context)
     ex.add_node(node)
     end = time.monotonic() + 30.0
@@ -151,6 +156,9 @@ def role_ping(result: Path, argv: list[str]) -> int:
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
             pub.publish(msg)
         deadline = t0 + 1_000_000_000
+        if busy_ns:
+            poll_subscription(sub, on_pong_cdr, time.perf_counter_ns() + busy_ns,
+                              lambda: got[0] == stamp)
         while got[0] != stamp:
             rem = (deadline - time.perf_counter_ns()) * 1e-9
             if rem <= 0:
@@ -170,20 +178,25 @@ def role_ping(result: Path, argv: list[str]) -> int:
     return 0
 
 
-def measure(runner: Runner, r: int, transport: str) -> dict[str, Any]:
-    """One ping-pong run over ``transport``: the ping's result (rate, round-trip times)."""
-    res_pong = runner.workdir / f'pong_{transport}{r}.json'
-    res_ping = runner.workdir / f'ping_{transport}{r}.json'
+def measure(runner: Runner, r: int, transport: str, busy_wait: float = 0.0) -> dict[str, Any]:
+    """One ping-pong run over ``transport``: the ping's result (rate, round-trip times).
+    ``busy_wait`` (s): the ping first polls for each reply that long, as the driver does for
+    its command with ``lockstep_busy_wait``."""
+    tag = f'{transport}{"_busy" if busy_wait else ""}{r}'
+    res_pong = runner.workdir / f'pong_{tag}.json'
+    res_ping = runner.workdir / f'ping_{tag}.json'
     pong = runner.role('pong', 'pong', res_pong, transport)
     try:
         wait_line(pong, 'pong: ready', 60.0)
-        ping = runner.role('ping', 'ping', res_ping, str(runner.cfg.pingpong_count), transport)
+        ping = runner.role('ping', 'ping', res_ping, str(runner.cfg.pingpong_count), transport,
+                           *([repr(busy_wait)] if busy_wait else []))
         ping.wait(120.0)
         check(ping, 'ping-pong')
     finally:
         pong.stop()
-    runner.record_mem(ping, f'ping-pong ({transport}): ping')
-    runner.record_mem(pong, f'ping-pong ({transport}): pong')
+    lever = ', busy wait' if busy_wait else ''
+    runner.record_mem(ping, f'ping-pong ({transport}{lever}): ping')
+    runner.record_mem(pong, f'ping-pong ({transport}{lever}): pong')
     return load(res_ping)
 
 

@@ -86,7 +86,8 @@ def render(rows: list[Row], cfg: BenchConfig, m0: dict[str, Any], m1: dict[str, 
         f'{m0["load"][2]:.2f} (1/5/15 min), after: {m1["load"][0]:.2f} / {m1["load"][1]:.2f}'
         f' / {m1["load"][2]:.2f}',
         f'- during the run: CPU busy {100 * busy:.0f} % of all cores, steal '
-        f'{100 * steal:.1f} % (from /proc/stat)',
+        f'{100 * steal:.1f} % (from /proc/stat)'
+        + (f'; idle CPUs: {m0["idle"]}' if m0.get('idle') else ''),
         f'- {r} repetition(s); each value is the median over them, with min and max. '
         f'Lockstep runs {cfg.lockstep_duration:g} s of sim time; realtime runs '
         f'{cfg.realtime_duration:g} s at 1 kHz; the bare loop {cfg.bare_duration:g} s; ping-pong '
@@ -244,7 +245,32 @@ FIXES = [
     "parent's peak across fork and exec: every row was at least the bench process's own RSS "
     'and grew run after run (122 -> 173 MB). Each child is now measured by its own `VmHWM`, '
     'sampled while it runs (a child of 50 MB started by a parent of 316 MB: 315.5 MB before, '
-    '60.6 MB now).', '']
+    '60.6 MB now).',
+    '- the driver takes `lockstep_busy_wait` (s, default 0): each wait for a command first '
+    'polls the subscription\'s history (an empty take ~0.7 us; `spin_once(timeout_sec=0)` costs '
+    '~90 us here, which is why polling through the executor was slower before). Timed inside '
+    'the loop (2026-12-25), the plant step took 44-54 us against 15.5 us in a tight loop, and '
+    '43 us after a 1 ms sleep against 14 us after a 200 us busy spin: the vCPU halts when the '
+    'process blocks (this machine\'s haltpoll polls 0 ns) and every step starts cold. With the '
+    'poll, 10 s lockstep runs went from 3156, 3012 to 4114, 4138 steps/s; but the ping-pong '
+    'polled the same way went from 5107, 5123 to 6711, 7309 round trips/s, so the ratio did not '
+    'rise (0.52-0.53). With the recorder beside them the experiment\'s tsmc run was slower '
+    '(19.2, 22.2 s against 13.0, 13.5 s): off by default, measured on its own rows.', '']
+
+
+def busy_text(med: dict[str, float]) -> str:
+    """What the busy-wait lever's rows say, for the lockstep ratio's line."""
+    gain = med.get('the same lever: lockstep / lockstep without it', math.nan)
+    ratio = med.get('the same lever: lockstep / its ping-pong', math.nan)
+    if gain != gain or ratio != ratio:
+        return ''
+    return (f' Polling instead of blocking (lockstep_busy_wait, its rows) keeps the driver\'s '
+            f'core awake: lockstep runs {gain:.2f}x as fast, but a ping-pong polled the same way '
+            f'gains as much or more, so against it the ratio is {ratio:.2f}: the poll removes '
+            'a wake-up from both, and the package\'s own work per step remains. It stays off by '
+            'default: with a recorder beside the two (three processes on two cores) the poll '
+            'takes the core the others need (the experiment\'s tsmc run took 19.2 and 22.2 s '
+            'with it against 13.0 and 13.5 s without, 2026-12-25).')
 
 
 def limits(rows: list[Row], busy: float, steal: float = math.nan) -> list[str]:
@@ -289,11 +315,10 @@ def limits(rows: list[Row], busy: float, steal: float = math.nan) -> list[str]:
             'figure (instrumented once: the plant step 54 us, the controller from sample in to '
             'command out 69 us, against 19 and ~20 us alone): both processes sleep between '
             'steps, so every step starts with cold caches and a wake-up of a halted vCPU, and the '
-            'ping-pong pays that for a handful of lines only. Tried without effect: busy polling '
-            'in the driver or the controller (slower or the same: it takes the core the DDS '
-            'threads need), UDP instead of shared memory (same), asynchronous publishing '
-            '(slower), pinning the processes to separate cores and raising the GC thresholds '
-            '(within the noise).')
+            'ping-pong pays that for a handful of lines only.' + busy_text(med)
+            + ' Tried without effect: UDP instead of shared memory (same), asynchronous '
+            'publishing (slower), pinning the processes to separate cores and raising the GC '
+            'thresholds (within the noise).')
     if missed('lockstep, composed: real-time factor'):
         out.append(
             f'- (2) composed {med["lockstep, composed: real-time factor"]:.2f}x: one process does '

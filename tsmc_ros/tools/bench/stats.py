@@ -112,7 +112,22 @@ def machine() -> dict[str, Any]:
         pass
     return {'host': platform.node(), 'cpu': model, 'cores': os.cpu_count(),
             'os': f'{platform.system()} {platform.release()}',
-            'python': platform.python_version(), 'load': os.getloadavg()}
+            'python': platform.python_version(), 'load': os.getloadavg(), 'idle': cpu_idle()}
+
+
+def cpu_idle() -> str:
+    """What an idle CPU does here: the cpuidle driver and, for a guest's ``haltpoll``, how long
+    it polls before it halts (a halted vCPU wakes slower, into colder caches)."""
+    def read(path: str) -> str:
+        try:
+            return Path(path).read_text().strip()
+        except OSError:
+            return ''
+    drv = read('/sys/devices/system/cpu/cpuidle/current_driver')
+    if not drv:
+        return ''
+    poll = read('/sys/module/haltpoll/parameters/guest_halt_poll_ns')
+    return f'cpuidle driver {drv}' + (f', guest_halt_poll_ns {poll}' if poll else '')
 
 
 def cpu_times() -> list[int]:

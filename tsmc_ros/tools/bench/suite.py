@@ -45,6 +45,10 @@ class Bench:
                 rep[pingpong.key(transport)] = pingpong.measure(rn, r, transport)
             self.log('  lockstep, separate processes')
             rep['lockstep'] = lockstep.measure(rn, r)
+            self.log(f'  the same with lockstep_busy_wait {cfg.busy_wait:g} s, and its ping-pong '
+                     '(a lever, off)')
+            rep['lockstep_busy'] = lockstep.measure(rn, r, cfg.busy_wait)
+            rep['pingpong_busy'] = pingpong.measure(rn, r, 'cdr', cfg.busy_wait)
             self.log('  lockstep, composed')
             rep['composed'] = composed.measure(rn, r)
             self.log('  in-process backend')
