@@ -10,7 +10,7 @@ tsmc_recorder:
     metadata_json: ''      # extra JSON object merged into the bag metadata
     split_size_mb: 0.0     # start a new <name>_<i>.mcap after this many MB; 0 = off
     split_duration: 0.0    # ... or after this many seconds of log time; 0 = off
-    compression: zstd      # zstd | lz4 | none (MCAP chunk compression)
+    compression: zstd      # zstd (level 1) | lz4 | none (MCAP chunk compression)
     chunk_size: 1048576    # bytes per MCAP chunk
     nominal_period: 0.001  # s; /joint_states stamp gaps longer than this count as drops
     param_delay: 1.0       # s after start: first read of the other nodes' parameters

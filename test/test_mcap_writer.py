@@ -77,6 +77,23 @@ def test_same_bytes_as_the_mcap_package(compression: str) -> None:
     assert meta['mid'] == {'a': '1'}
 
 
+def test_the_recorders_zstd_level_reads_back_the_same_messages() -> None:
+    """ZSTD_LEVEL_RECORDER (what bags are written with): other chunk bytes than the mcap
+    package's level, the same records once an independent reader decompresses them."""
+    from tsmc_ros.io.mcap_writer import ZSTD_LEVEL_MCAP, ZSTD_LEVEL_RECORDER
+    assert ZSTD_LEVEL_RECORDER != ZSTD_LEVEL_MCAP
+    calls = _calls(3)
+    out = {}
+    for level in (ZSTD_LEVEL_MCAP, ZSTD_LEVEL_RECORDER):
+        s = io.BytesIO()
+        out[level] = _write(McapWriter(s, chunk_size=64 * 1024, zstd_level=level), calls, s)
+    assert out[ZSTD_LEVEL_MCAP] != out[ZSTD_LEVEL_RECORDER]
+    read = [[(c.topic, m.log_time, m.sequence, m.data) for _, c, m in make_reader(
+        io.BytesIO(b), validate_crcs=True).iter_messages(log_time_order=False)]
+        for b in out.values()]
+    assert read[0] == read[1] and len(read[0]) == sum(1 for n, _ in calls if n == 'add_message')
+
+
 def test_a_cut_file_keeps_its_complete_chunks() -> None:
     """A writer killed mid-run: the chunks written before are whole (the records after the
     header are chunks and their message indexes only, each complete)."""

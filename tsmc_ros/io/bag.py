@@ -294,13 +294,13 @@ class BagWriter:
 
     # -- files ---------------------------------------------------------------------------------
     def _open_file(self) -> None:
-        from tsmc_ros.io.mcap_writer import McapWriter
+        from tsmc_ros.io.mcap_writer import ZSTD_LEVEL_RECORDER, McapWriter
 
         comp = {'zstd': 'zstd', 'lz4': 'lz4', 'none': ''}[self.options.compression]
         f = _File(self.path / f'{self.path.name}_{len(self.files)}.mcap')
         self._stream = open(f.path, 'wb')
         self._writer = McapWriter(self._stream, chunk_size=self.options.chunk_size,
-                                  compression=comp)
+                                  compression=comp, zstd_level=ZSTD_LEVEL_RECORDER)
         self._writer.start(profile=PROFILE, library='tsmc_ros')
         self.files.append(f)
         self._schemas = {}

@@ -29,6 +29,12 @@ from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, M
 
 MAGIC = b'\x89MCAP0\r\n'
 COMPRESSIONS = ('zstd', 'lz4', '')
+# zstd level: the mcap package's (zstandard's default, 3) gives its very bytes; the recorder
+# writes level 1: 43 % less compression time for 1 % more bytes on a recorded run's messages
+# (1.86 against 3.26 ns per byte, ratio 3.03 against 3.06), 0.5-1.1 points less recorder CPU in
+# 15 s realtime runs (2026-12-25).
+ZSTD_LEVEL_MCAP = 3
+ZSTD_LEVEL_RECORDER = 1
 # opcode, record length, channel id, sequence, log time, publish time (the data follows)
 _MESSAGE = struct.Struct('<BQHIQQ')
 _MESSAGE_FIXED = 2 + 4 + 8 + 8
@@ -40,10 +46,10 @@ class McapWriter:
     """Write one MCAP file to ``stream`` (binary, positioned at its start)."""
 
     def __init__(self, stream: IO[bytes], chunk_size: int = 1 << 20,
-                 compression: str = 'zstd') -> None:
+                 compression: str = 'zstd', zstd_level: int = ZSTD_LEVEL_MCAP) -> None:
         if compression not in COMPRESSIONS:
             raise ValueError(f'compression must be one of zstd, lz4 or "", got {compression!r}')
-        self._compress = _compressor(compression)
+        self._compress = _compressor(compression, zstd_level)
         self.compression = compression
         self.stream = stream
         self.chunk_size = int(chunk_size)
@@ -211,10 +217,10 @@ class McapWriter:
         self._chunk_messages = 0
 
 
-def _compressor(compression: str) -> Any:
+def _compressor(compression: str, zstd_level: int = ZSTD_LEVEL_MCAP) -> Any:
     if compression == 'zstd':
         import zstandard
-        return zstandard.ZstdCompressor().compress
+        return zstandard.ZstdCompressor(level=zstd_level).compress
     if compression == 'lz4':
         import lz4.frame
         return lz4.frame.compress

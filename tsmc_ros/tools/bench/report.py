@@ -255,7 +255,13 @@ FIXES = [
     'poll, 10 s lockstep runs went from 3156, 3012 to 4114, 4138 steps/s; but the ping-pong '
     'polled the same way went from 5107, 5123 to 6711, 7309 round trips/s, so the ratio did not '
     'rise (0.52-0.53). With the recorder beside them the experiment\'s tsmc run was slower '
-    '(19.2, 22.2 s against 13.0, 13.5 s): off by default, measured on its own rows.', '']
+    '(19.2, 22.2 s against 13.0, 13.5 s): off by default, measured on its own rows.',
+    '- bags are written with zstd level 1, not the mcap package\'s 3: on a recorded run\'s '
+    'messages 1.86 against 3.26 ns per byte for a ratio of 3.03 against 3.06; in 15 s realtime '
+    'runs, three pairs alternating (2026-12-25), the recorder took 16.25, 16.03, 15.65 against '
+    '17.15, 16.49, 16.76 % of a core. Freezing the recorder\'s startup objects out of the '
+    'collector, or that and a gen-0 threshold of 20000, did not lower it (16.84 and 17.77 % '
+    'medians).', '']
 
 
 def busy_text(med: dict[str, float]) -> str:
