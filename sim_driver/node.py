@@ -148,7 +148,9 @@ class DriverParams:
 class SimDriver(Node):
     """The driver node: owns an :class:`ArmPlant` and runs the sample loop in :meth:`run`."""
 
-    def __init__(self, **node_kw: Any) -> None:
+    def __init__(self, shares_thread: bool = False, **node_kw: Any) -> None:
+        """``shares_thread``: the controller runs on this node's thread (``tsmc composed``),
+        so a busy wait for its command is refused."""
         super().__init__(topics.DRIVER_NODE, **node_kw)
         self._t_created = time.perf_counter()   # discovery_wait counts from here
         dyn = ParameterDescriptor(dynamic_typing=True)
@@ -172,6 +174,11 @@ class SimDriver(Node):
             self.get_logger().warning('use_sim_time ignored: sim_driver publishes /clock')
             self.set_parameters([rclpy.parameter.Parameter('use_sim_time', value=False)])
         self.dp = DriverParams.from_dict({k: v for k, v in values.items() if k in DRIVER_KEYS})
+        if shares_thread and self.dp.lockstep_busy_wait > 0:
+            raise ParameterError(
+                f'lockstep_busy_wait must be 0 here, got {self.dp.lockstep_busy_wait:g}: driver '
+                'and controller share one thread, so polling for the command would keep the '
+                'controller from computing it')
         self.pp = PlantParams.from_dict({k: v for k, v in values.items() if k not in DRIVER_KEYS})
         self.plant = ArmPlant(self.pp, seed=self.dp.seed)
         n, names = self.pp.n, list(self.pp.joint_names)

@@ -357,6 +357,7 @@ BAD_PARAMETERS: list[tuple[str, list[str], str]] = [
     ('composed --controller-args', ['controller_type:=mpc'], 'controller_type'),
     ('composed --driver-args', ['mode:=fast'], 'mode'),
     ('composed --driver-args', ['duration:=abc'], 'duration'),
+    ('composed --driver-args', ['lockstep_busy_wait:=0.001'], 'lockstep_busy_wait'),
     ('replay', ['x:={broken'], 'x:={broken'),
 ]
 # printed by pybullet's C code on import, before any of ours: not part of the error

@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         try:
             ctrl = ControllerNode(cli_args=ctrl_args or None)
-            driver = SimDriver(cli_args=drv_args or None)
+            driver = SimDriver(shares_thread=True, cli_args=drv_args or None)
         except (TsmcError, ParameterException) as exc:
             # ParameterException: rclpy's, for a value of the wrong type (state_timeout:=abc)
             print(f'tsmc composed: bad parameter: {exc}', file=sys.stderr)
