@@ -268,11 +268,14 @@ def busy_text(med: dict[str, float]) -> str:
     """What the busy-wait lever's rows say, for the lockstep ratio's line."""
     gain = med.get('the same lever: lockstep / lockstep without it', math.nan)
     ratio = med.get('the same lever: lockstep / its ping-pong', math.nan)
-    if gain != gain or ratio != ratio:
+    pp = (med.get('the same lever: ping-pong with the ping polling the same way', math.nan)
+          / med.get('ceiling: rclpy ping-pong JointState as CDR bytes (as the nodes), 2 processes',
+                    math.nan))
+    if gain != gain or ratio != ratio or pp != pp:
         return ''
     return (f' Polling instead of blocking (lockstep_busy_wait, its rows) keeps the driver\'s '
-            f'core awake: lockstep runs {gain:.2f}x as fast, but a ping-pong polled the same way '
-            f'gains as much or more, so against it the ratio is {ratio:.2f}: the poll removes '
+            f'core awake: lockstep runs {gain:.2f}x as fast, and a ping-pong polled the same way '
+            f'{pp:.2f}x (medians), so against it the ratio is {ratio:.2f}: the poll removes '
             'a wake-up from both, and the package\'s own work per step remains. It stays off by '
             'default: with a recorder beside the two (three processes on two cores) the poll '
             'takes the core the others need (the experiment\'s tsmc run took 19.2 and 22.2 s '
