@@ -247,8 +247,8 @@ FIXES = [
     'sampled while it runs (a child of 50 MB started by a parent of 316 MB: 315.5 MB before, '
     '60.6 MB now).',
     '- the driver takes `lockstep_busy_wait` (s, default 0): each wait for a command first '
-    'polls the subscription\'s history (an empty take ~0.7 us; `spin_once(timeout_sec=0)` costs '
-    '~90 us here, which is why polling through the executor was slower before). Timed inside '
+    'polls the subscription\'s history (an empty take ~0.7 us, against ~90 us for an '
+    '`EventsExecutor.spin_once(timeout_sec=0)` with nothing to do). Timed inside '
     'the loop (2026-12-25), the plant step took 44-54 us against 15.5 us in a tight loop, and '
     '43 us after a 1 ms sleep against 14 us after a 200 us busy spin: the vCPU halts when the '
     'process blocks (this machine\'s haltpoll polls 0 ns) and every step starts cold. With the '
