@@ -459,6 +459,10 @@ class SimDriver(Node):
         n = self._published
         return {topics.JOINT_STATES: n, topics.CLOCK: n, topics.GROUND_TRUTH: n}
 
+    def _wait_over(self) -> bool:
+        """A lockstep wait ends: the command came, or a stop or reset was asked for."""
+        return self._cmd_ready or self._stop or self._reset_req
+
     def _wait_lockstep(self, ex: Any, total_s: float) -> None:
         slice_ns = int(self.dp.lockstep_timeout / (self.dp.lockstep_retries + 1) * 1e9)
         start = time.perf_counter_ns()
@@ -467,10 +471,10 @@ class SimDriver(Node):
         if self._busy_ns:
             # poll first: the core stays awake and the step after the command runs hot
             poll_subscription(self._sub_cmd, self._on_command, min(start + self._busy_ns, nxt),
-                              lambda: self._cmd_ready or self._stop or self._reset_req)
+                              self._wait_over)
         while True:
             self._spin_until(ex, min(nxt, end))
-            if self._cmd_ready or self._stop or self._reset_req:
+            if self._wait_over():
                 return
             now = time.perf_counter_ns()
             if now >= end:

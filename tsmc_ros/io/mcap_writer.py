@@ -217,7 +217,7 @@ class McapWriter:
         self._chunk_messages = 0
 
 
-def _compressor(compression: str, zstd_level: int = ZSTD_LEVEL_MCAP) -> Any:
+def _compressor(compression: str, zstd_level: int) -> Any:
     if compression == 'zstd':
         import zstandard
         return zstandard.ZstdCompressor(level=zstd_level).compress

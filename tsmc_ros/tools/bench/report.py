@@ -278,8 +278,7 @@ def busy_text(med: dict[str, float]) -> str:
             f'{pp:.2f}x (medians), so against it the ratio is {ratio:.2f}: the poll removes '
             'a wake-up from both, and the package\'s own work per step remains. It stays off by '
             'default: with a recorder beside the two (three processes on two cores) the poll '
-            'takes the core the others need (the experiment\'s tsmc run took 19.2 and 22.2 s '
-            'with it against 13.0 and 13.5 s without, 2026-12-25).')
+            'takes the core the others need (its entry under "What profiling found").')
 
 
 def limits(rows: list[Row], busy: float, steal: float = math.nan) -> list[str]:
