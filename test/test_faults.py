@@ -209,10 +209,11 @@ def test_controller_sigkill_driver_watchdog_zeroes_current(tmp_path: Path, ros_e
     figure('watchdog_latency_wall_ms_from_sigkill', round((rx_zero - t_kill) * 1e3, 2))
     figure('driver_samples_after_kill', len(after))
     # The driver kept publishing after the kill. In realtime mode it skips the samples a
-    # platform stall overran (counted in skipped_samples): 5-15 % here under load.
+    # platform stall overran (counted in skipped_samples: 5-15 % here under load, 55 % seen on
+    # a VM whose bare loop missed 5 %): every sample after the kill went out or was counted.
     span = (js[-1][0] - last_stamp) // MS
-    assert len(after) >= 0.5 * span, (len(after), span)
     d = lis.diag['tsmc_arm_sim'][-1][2]                     # the driver's hardware_id
+    assert after and len(after) + int(d['skipped_samples']) >= span, (len(after), span, d)
     # >= 1: in realtime a platform stall longer than the watchdog timeout (~22 ms stalls here)
     # also trips it while the controller is alive; it recovers on the next valid command.
     assert d['watchdog'] == 'tripped' and int(d['watchdog_trips']) >= 1, d
