@@ -11,6 +11,8 @@ import pytest
 
 from sim_driver.kinematics import Chain, link_transforms, quat_mul, quat_rotate, world_poses
 from sim_driver.plant import DEFAULT_URDF, PlantParams
+from tsmc_ros.io.arm import ARMS_DIR, available_arms
+from tsmc_ros.io.tf import ArmTf, TfEncoder
 from tsmc_ros.tools import inprocess
 from tsmc_ros.errors import ParameterError
 from tsmc_ros.topics import JOINT_NAMES
@@ -98,3 +100,28 @@ def test_bad_urdf_is_named() -> None:
         Chain.from_file(DEFAULT_URDF, ('joint1', 'joint2', 'elbow'))
     with pytest.raises(ParameterError, match='XML'):
         Chain.from_urdf('<robot', JOINT_NAMES)
+
+
+TWO_LINK = Path(__file__).resolve().parent / 'fixtures' / 'arms' / 'two_link' / 'two_link.urdf'
+# the fixture arm turned oblique: every origin rotation and axis has three nonzero components,
+# so every term of the quaternion product counts (the shipped arms' zeros hide an order change)
+OBLIQUE = TWO_LINK.read_text().replace('rpy="0 0 0"/><axis xyz="0 1 0"/>',
+                                       'rpy="0.3 -0.7 1.1"/><axis xyz="0.36 0.48 0.8"/>')
+
+
+@pytest.mark.parametrize('arm', [*available_arms(), 'oblique'])
+def test_recorder_tf_is_link_transforms_byte_for_byte(arm: str) -> None:
+    """ArmTf.tf (the recorder's 1 kHz path, the quaternion product written out) gives the very
+    bytes of link_transforms encoded, for joint positions across several turns and the stamps
+    a bag holds."""
+    tf = ArmTf(OBLIQUE if arm == 'oblique' else (ARMS_DIR / arm / f'{arm}.urdf').read_text())
+    assert arm != 'oblique' or all(0 not in j.quat + j.axis for j in tf.chain.moving)
+    rng = np.random.default_rng(7)
+    n = len(tf.chain.joint_names)
+    enc = TfEncoder([(j.parent, j.child) for j in tf.chain.moving])
+    qs = [np.zeros(n), np.full(n, math.pi), *rng.uniform(-20.0, 20.0, (3000, n))]
+    for k, q in enumerate(qs):
+        pos = tuple(float(v) for v in q)
+        stamp = 1_766_000_000_000_000_000 + 999_999 * k
+        assert tf.tf(stamp, pos) == enc.encode(stamp, link_transforms(tf.chain, pos)), \
+            (arm, pos)

@@ -74,6 +74,9 @@ def test_ledger_batches_account_as_one_message_at_a_time() -> None:
             seqs[i] = int(rng.integers(1, 40))
         stamps = [int(k) * 10**6 + (0 if rng.random() > 0.05 else 3)
                   for k in np.cumsum(rng.choice([1, 1, 2], size=60))]
+        for _ in range(int(rng.integers(0, 3))):          # stamps restart (a new run), repeat
+            i = int(rng.integers(0, len(stamps)))
+            stamps[i] = int(rng.integers(0, 40)) * 10**6
         one, many = LossLedger(), LossLedger()
         for q, st in zip(seqs, stamps):
             one.message(topics.JOINT_STATES, int(q))
@@ -85,6 +88,8 @@ def test_ledger_batches_account_as_one_message_at_a_time() -> None:
             many.stamps(topics.JOINT_STATES, stamps[lo:hi])
             lo = hi
         assert many.report() == one.report(), (trial, seqs, stamps)
+        assert vars(many._stamps[topics.JOINT_STATES]) == vars(one._stamps[topics.JOINT_STATES])
+        assert many.missing_by_stamps() == one.missing_by_stamps(), trial
         assert [vars(s) for s in many.streams[(topics.JOINT_STATES, '')]] == \
             [vars(s) for s in one.streams[(topics.JOINT_STATES, '')]], trial
 

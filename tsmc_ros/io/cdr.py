@@ -33,6 +33,8 @@ from tsmc_ros.errors import MessageError
 #: Encapsulation header of little-endian plain CDR (what Fast DDS publishes).
 CDR_LE = b'\x00\x01\x00\x00'
 _CLOCK = struct.Struct('<4siI')
+_STAMP_LE = struct.Struct('<iI')          # a header's (or Clock's) int32 sec, uint32 nanosec
+_STAMP_BE = struct.Struct('>iI')
 _MAX_LAYOUTS = 16          # cached decoder layouts (distinct senders / shapes) before a reset
 
 
@@ -287,8 +289,7 @@ def encode_clock(stamp_ns: int) -> bytes:
 def header_stamp_ns(data: bytes | memoryview) -> int:
     """Stamp (ns) of a CDR message starting with ``std_msgs/Header`` or a ``builtin_interfaces/
     Time`` (rosgraph_msgs/Clock): the first int32 sec, uint32 nanosec after the CDR header."""
-    e = '<' if data[1] == 1 else '>'
-    sec, nsec = struct.unpack_from(e + 'iI', data, 4)
+    sec, nsec = (_STAMP_LE if data[1] == 1 else _STAMP_BE).unpack_from(data, 4)
     return sec * 1_000_000_000 + nsec
 
 

@@ -94,6 +94,24 @@ class _Stamps:
             b.extend(bytes(max(k + 1 - len(b), len(b))))
         b[k] = 1
 
+    def add_many(self, ks: list[int]) -> None:
+        """:meth:`add` of each of ``ks`` in turn (the recorder's batch: one call, not one per
+        message)."""
+        runs, last = self.runs, self.last
+        b = runs[-1] if runs else None
+        for k in ks:
+            if b is None or k < last:
+                b = bytearray()
+                runs.append(b)
+            last = k
+            if k >= _MAX_SAMPLES:
+                self.off = True
+                break
+            if k >= len(b):
+                b.extend(bytes(max(k + 1 - len(b), len(b))))
+            b[k] = 1
+        self.last = last
+
 
 def _bits(b: bytearray, length: int) -> np.ndarray:
     """The bitmap ``b`` as a bool array of ``length`` (cut or padded with False): a copy, so
@@ -162,17 +180,17 @@ class LossLedger:
 
     def stamp(self, topic: str, stamp_ns: int) -> None:
         """Record the header stamp of a message on one of :data:`SAMPLE_TOPICS`."""
-        self.stamps(topic, [stamp_ns])
+        st = self._stamps.get(topic)
+        if st is not None and not (st.off or stamp_ns < 0 or stamp_ns % self.period_ns):
+            st.add(stamp_ns // self.period_ns)
 
     def stamps(self, topic: str, stamps_ns: list[int]) -> None:
         """:meth:`stamp` of each of ``stamps_ns`` (one topic, in arrival order)."""
         st = self._stamps.get(topic)
-        if st is None:
+        if st is None or st.off:
             return
-        p, add = self.period_ns, st.add
-        for s in stamps_ns:
-            if not (st.off or s < 0 or s % p):
-                add(s // p)
+        p = self.period_ns
+        st.add_many([s // p for s in stamps_ns if s >= 0 and not s % p])
 
     def announce(self, node: str, counts: dict[str, int]) -> None:
         """``node`` says it has published ``counts[topic]`` messages on each topic."""

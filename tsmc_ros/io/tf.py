@@ -22,10 +22,11 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Sequence
+from math import cos, sin
 from pathlib import Path
 from typing import Any
 
-from sim_driver.kinematics import (Chain, LinkTransform, link_transforms, read_urdf,
+from sim_driver.kinematics import (Chain, LinkTransform, read_urdf,
                                    static_transforms)
 from tsmc_ros.io.cdr import CDR_LE, JointStateDecoder
 from tsmc_ros.errors import MessageError, ParameterError
@@ -123,6 +124,12 @@ class ArmTf:
         self.chain = Chain.from_urdf(urdf_text, joint_names)
         moving = [(j.parent, j.child) for j in self.chain.moving]
         self._tf = TfEncoder(moving)
+        # tf()'s per-joint constants: index in q, origin xyz and quaternion, axis, frame blobs
+        f = self._tf._fixed
+        self._moving = tuple((j.index, j.xyz, j.quat, j.axis, f[1 + 2 * k], f[2 + 2 * k])
+                             for k, j in enumerate(self.chain.moving))
+        self._pack = self._tf._struct.pack
+        self._count = f[0]
         fixed = static_transforms(self.chain)
         self._static_frames = fixed
         self._static = TfEncoder([(t.parent, t.child) for t in fixed])
@@ -133,8 +140,24 @@ class ArmTf:
         return ArmTf(read_urdf(path), joint_names)
 
     def tf(self, stamp_ns: int, q: Sequence[float]) -> bytes:
-        """/tf for joint positions q (rad, joint_names order) at ``stamp_ns``."""
-        return self._tf.encode(stamp_ns, link_transforms(self.chain, q))
+        """/tf for joint positions q (rad, joint_names order) at ``stamp_ns``: the bytes of
+        ``TfEncoder.encode(stamp_ns, link_transforms(chain, q))``, with joint_transform's
+        product R_o R_axis(q) written out term for term (the same floats; the tests compare
+        bytes), because the recorder derives one per /joint_states at 1 kHz and the
+        LinkTransform objects cost it ~4 us of ~7."""
+        sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+        args: list[object] = [CDR_LE, self._count]
+        for i, xyz, (ox, oy, oz, ow), (ax, ay, az), parent, child in self._moving:
+            h = 0.5 * q[i]
+            s = sin(h)
+            c = cos(h)
+            bx, by, bz = ax * s, ay * s, az * s
+            args += (sec, nsec, parent, child, *xyz,
+                     ow * bx + ox * c + oy * bz - oz * by,
+                     ow * by - ox * bz + oy * c + oz * bx,
+                     ow * bz + ox * by - oy * bx + oz * c,
+                     ow * c - ox * bx - oy * by - oz * bz)
+        return self._pack(*args)
 
     def tf_static(self, stamp_ns: int = 0) -> bytes:
         return self._static.encode(stamp_ns, self._static_frames)
