@@ -34,8 +34,10 @@ import struct
 import sys
 import threading
 import zlib
+from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
+from operator import itemgetter
 from pathlib import Path
 from typing import Any
 
@@ -367,32 +369,35 @@ class BagWriter:
         f.end = max(f.end, log_time)
 
     def write_many(self, entries: list[tuple[int, str, bytes]]) -> None:
-        """:meth:`write` of each ``(log_time, topic, data)`` in turn. Without splitting, the file
-        and its bounds are looked up once per batch, not per message (the recorder's path)."""
+        """:meth:`write` of each ``(log_time, topic, data)`` in turn (the same bytes). Without
+        splitting, the topics are counted and the file's bounds taken once per batch and
+        :meth:`McapWriter.add_messages` writes it in one loop (the recorder's path)."""
         o = self.options
         if o.split_size or o.split_duration:
             for log_time, topic, data in entries:
                 self.write(topic, data, log_time)
             return
-        tops, add, f = self.topics, self._writer.add_message, self.files[-1]
-        lo, hi, n = f.start, f.end, 0
-        try:
-            for log_time, topic, data in entries:
-                t = tops.get(topic)
-                if t is None:
-                    raise BagError(f'topic {topic} was not added to the bag')
-                if t.channel_id < 0:
-                    self._register(t)
-                add(t.channel_id, log_time, data, log_time, 0)
-                t.count += 1
-                n += 1
-                if log_time < lo:
-                    lo = log_time
-                if log_time > hi:
-                    hi = log_time
-        finally:
-            f.count += n
-            f.start, f.end = lo, hi
+        if not entries:
+            return
+        tops, f = self.topics, self.files[-1]
+        counts = Counter(map(itemgetter(1), entries))
+        if not counts.keys() <= tops.keys():
+            # write what comes before the first unknown topic, then refuse it
+            first = next(i for i, e in enumerate(entries) if e[1] not in tops)
+            self.write_many(entries[:first])
+            raise BagError(f'topic {entries[first][1]} was not added to the bag')
+        ids = {}
+        for name, k in counts.items():
+            t = tops[name]
+            if t.channel_id < 0:
+                self._register(t)
+            ids[name] = t.channel_id
+            t.count += k
+        times = list(map(itemgetter(0), entries))
+        self._writer.add_messages(entries, ids)
+        f.count += len(entries)
+        f.start = min(f.start, min(times))
+        f.end = max(f.end, max(times))
 
     def set_custom(self, data: dict[str, Any]) -> None:
         """Run description: stored as ``custom_data`` in metadata.yaml and as the ``tsmc_ros``

@@ -20,6 +20,7 @@ import struct
 import sys
 import zlib
 from array import array
+from collections.abc import Iterable, Mapping
 from typing import IO, Any
 
 from mcap.data_stream import RecordBuilder
@@ -113,6 +114,36 @@ class McapWriter:
         self._chunk_messages += 1
         if len(chunk) > self.chunk_size:
             self._finish_chunk()
+
+    def add_messages(self, entries: Iterable[tuple[int, Any, bytes]],
+                     channel_ids: Mapping[Any, int]) -> None:
+        """:meth:`add_message` of each ``(log_time, key, data)`` in turn, on channel
+        ``channel_ids[key]``, publish time = log time, sequence 0: the same bytes, in one loop
+        (the recorder's batch; the call per message was a third of the writer's cost)."""
+        chunk, index, size = self._chunk, self._index, self.chunk_size
+        pack, op = _MESSAGE.pack, Opcode.MESSAGE
+        lo, hi, n = self._chunk_start, self._chunk_end, self._chunk_messages
+        for log_time, key, data in entries:
+            cid = channel_ids[key]
+            ix = index.get(cid)
+            if ix is None:
+                ix = index[cid] = array('Q')
+            ix.append(log_time)
+            ix.append(len(chunk))
+            chunk += pack(op, _MESSAGE_FIXED + len(data), cid, 0, log_time, log_time)
+            chunk += data
+            if not n:
+                lo = hi = log_time
+            elif log_time < lo:
+                lo = log_time
+            elif log_time > hi:
+                hi = log_time
+            n += 1
+            if len(chunk) > size:
+                self._chunk_start, self._chunk_end, self._chunk_messages = lo, hi, n
+                self._finish_chunk()
+                chunk, index, n = self._chunk, self._index, 0
+        self._chunk_start, self._chunk_end, self._chunk_messages = lo, hi, n
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """A metadata record in the data section (the chunk in progress goes on)."""
