@@ -261,7 +261,18 @@ FIXES = [
     'runs, three pairs alternating (2026-12-25), the recorder took 16.25, 16.03, 15.65 against '
     '17.15, 16.49, 16.76 % of a core. Freezing the recorder\'s startup objects out of the '
     'collector, or that and a gen-0 threshold of 20000, did not lower it (16.84 and 17.77 % '
-    'medians).', '']
+    'medians).',
+    '- the recorder\'s /tf (one per /joint_states) went through a LinkTransform object per '
+    'joint (~6.5 us a message): `ArmTf.tf` now packs it straight from q, joint_transform\'s '
+    'product written out term for term (2.4 us; test_kinematics compares the bytes with '
+    'link_transforms encoded on every shipped arm and on an oblique one, where every term '
+    'counts). The stamp bitmaps are filled per batch and `BagWriter.write_many` writes a '
+    'batch in one loop (`McapWriter.add_messages`, the same bytes). The Python work on a '
+    "recorded run's 195107 messages without DDS, three pairs alternating (2026-12-25): 3.54, "
+    '2.86, 2.93 against 4.97, 4.25, 3.61 us per message. Live it did not show: against a '
+    'publisher of 7 topics at 1 kHz (no driver, no controller), five runs alternating, the '
+    'recorder took 15.6 % (13.6-17.3) of a core against 14.8 % (13.4-16.1) before, and a '
+    'process that only takes those messages (no package code) 9.6 % (7.9-10.0).', '']
 
 
 def busy_text(med: dict[str, float]) -> str:
@@ -367,12 +378,13 @@ def limits(rows: list[Row], busy: float, steal: float = math.nan) -> list[str]:
         cpu = med['recorder: CPU share of one core']
         out.append(
             f'- (5) recorder {cpu:.1f} % of a core: most of it is the middleware. Per thread '
-            '(/proc/<pid>/task, one 25 s realtime run, 2026-12-25, the recorder at 15.1 %): '
-            "Fast DDS's shared-memory receive thread 4.2 %, its event thread 0.3 %, the Python "
-            'thread 10.6 %, of which the package\'s own work per message (accounting, /tf, MCAP '
-            'record, compression) is ~3.2 % (3.95 us per message, timed on a bag\'s messages '
-            'without DDS) and the rest is rclpy taking the ~8000 messages/s out of the '
-            'subscriptions. Below ~12 % needs a reader that is not rclpy.')
+            '(/proc/<pid>/task, one 25 s realtime run, 2026-12-25, the recorder at 18.1 %): '
+            "Fast DDS's shared-memory receive thread 4.9 %, its event thread 0.4 %, the Python "
+            'thread 12.8 %. A process that only takes the messages of 7 topics at 1 kHz, with no '
+            'package code, takes 9.6 % (7.9-10.0, five runs), the recorder on the same publisher '
+            '15.6 % (runs alternating): the package\'s work per message (accounting, /tf, MCAP '
+            'record, compression; ~3 us timed on a bag\'s messages without DDS, 2 points at '
+            '7000 messages/s) costs about three times that live, ~6 points. Below ~11 % needs a reader that is not rclpy.')
     if missed('metrics: JointState messages decoded per second'):
         out.append('- (7) metrics: chunk scanning is a Python loop over every record (all topics '
                    'of the bag); decoding is column-wise numpy.')
