@@ -386,7 +386,7 @@ class BagWriter:
             first = next(i for i, e in enumerate(entries) if e[1] not in tops)
             self.write_many(entries[:first])
             raise BagError(f'topic {entries[first][1]} was not added to the bag')
-        ids = {}
+        ids: dict[str, int] = {}
         for name, k in counts.items():
             t = tops[name]
             if t.channel_id < 0:

@@ -7,7 +7,8 @@ the driver publishes them where ``tf2_msgs`` exists, and any reader decodes them
 * ``/robot_description``: ``std_msgs/msg/String``, the simulated URDF, once (transient local);
 * ``/tf``: ``tf2_msgs/msg/TFMessage``, one ``geometry_msgs/TransformStamped`` per moving joint
   per sample (parent link -> child link), stamped with the sample's stamp, from
-  :func:`sim_driver.kinematics.link_transforms` (the one source of the arm's poses);
+  :func:`sim_driver.kinematics.link_transforms` (the one source of the arm's poses; the
+  recorder's 1 kHz path, :meth:`ArmTf.tf`, writes its product out and gives the same bytes);
 * ``/tf_static``: the fixed joints (the tool flange), once (transient local).
 
 TFMessage wire layout (XCDR1, offsets aligned relative to the end of the 4-byte header)::
@@ -143,8 +144,8 @@ class ArmTf:
         """/tf for joint positions q (rad, joint_names order) at ``stamp_ns``: the bytes of
         ``TfEncoder.encode(stamp_ns, link_transforms(chain, q))``, with joint_transform's
         product R_o R_axis(q) written out term for term (the same floats; the tests compare
-        bytes), because the recorder derives one per /joint_states at 1 kHz and the
-        LinkTransform objects cost it ~4 us of ~7."""
+        bytes), because the recorder derives one per /joint_states at 1 kHz and building
+        the LinkTransform objects cost it ~4 of ~6.5 us."""
         sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
         args: list[object] = [CDR_LE, self._count]
         for i, xyz, (ox, oy, oz, ow), (ax, ay, az), parent, child in self._moving:
