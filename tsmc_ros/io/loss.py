@@ -82,21 +82,9 @@ class _Stamps:
     last: int = -1
     off: bool = False
 
-    def add(self, k: int) -> None:
-        if k < self.last or not self.runs:
-            self.runs.append(bytearray())
-        self.last = k
-        if k >= _MAX_SAMPLES:
-            self.off = True
-            return
-        b = self.runs[-1]
-        if k >= len(b):
-            b.extend(bytes(max(k + 1 - len(b), len(b))))
-        b[k] = 1
-
     def add_many(self, ks: list[int]) -> None:
-        """:meth:`add` of each of ``ks`` in turn (the recorder's batch: one call, not one per
-        message)."""
+        """Mark each of ``ks`` in turn; a k below the last one starts a new run (a restart).
+        One call per batch, not one per message (the recorder's path)."""
         runs, last = self.runs, self.last
         b = runs[-1] if runs else None
         for k in ks:
@@ -180,9 +168,7 @@ class LossLedger:
 
     def stamp(self, topic: str, stamp_ns: int) -> None:
         """Record the header stamp of a message on one of :data:`SAMPLE_TOPICS`."""
-        st = self._stamps.get(topic)
-        if st is not None and not (st.off or stamp_ns < 0 or stamp_ns % self.period_ns):
-            st.add(stamp_ns // self.period_ns)
+        self.stamps(topic, [stamp_ns])
 
     def stamps(self, topic: str, stamps_ns: list[int]) -> None:
         """:meth:`stamp` of each of ``stamps_ns`` (one topic, in arrival order)."""

@@ -109,11 +109,15 @@ class TfEncoder:
 
     def encode(self, stamp_ns: int, transforms: Sequence[LinkTransform]) -> bytes:
         """One message, every transform stamped ``stamp_ns``; ``transforms`` in frame order."""
+        return self.encode_poses(stamp_ns, [(*t.translation, *t.rotation) for t in transforms])
+
+    def encode_poses(self, stamp_ns: int, poses: Sequence[Sequence[float]]) -> bytes:
+        """:meth:`encode` of poses given as (x, y, z, qx, qy, qz, qw), in frame order."""
         sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
         f = self._fixed
         args: list[object] = [CDR_LE, f[0]]
-        for i, t in enumerate(transforms):
-            args += (sec, nsec, f[1 + 2 * i], f[2 + 2 * i], *t.translation, *t.rotation)
+        for i, p in enumerate(poses):
+            args += (sec, nsec, f[1 + 2 * i], f[2 + 2 * i], *p)
         return self._struct.pack(*args)
 
 
@@ -125,12 +129,8 @@ class ArmTf:
         self.chain = Chain.from_urdf(urdf_text, joint_names)
         moving = [(j.parent, j.child) for j in self.chain.moving]
         self._tf = TfEncoder(moving)
-        # tf()'s per-joint constants: index in q, origin xyz and quaternion, axis, frame blobs
-        f = self._tf._fixed
-        self._moving = tuple((j.index, j.xyz, j.quat, j.axis, f[1 + 2 * k], f[2 + 2 * k])
-                             for k, j in enumerate(self.chain.moving))
-        self._pack = self._tf._struct.pack
-        self._count = f[0]
+        # tf()'s per-joint constants: index in q, origin xyz and quaternion, axis
+        self._moving = tuple((j.index, j.xyz, j.quat, j.axis) for j in self.chain.moving)
         fixed = static_transforms(self.chain)
         self._static_frames = fixed
         self._static = TfEncoder([(t.parent, t.child) for t in fixed])
@@ -146,19 +146,18 @@ class ArmTf:
         product R_o R_axis(q) written out term for term (the same floats; the tests compare
         bytes), because the recorder derives one per /joint_states at 1 kHz and building
         the LinkTransform objects cost it ~4 of ~6.5 us."""
-        sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-        args: list[object] = [CDR_LE, self._count]
-        for i, xyz, (ox, oy, oz, ow), (ax, ay, az), parent, child in self._moving:
+        poses: list[tuple[float, ...]] = []
+        for i, (x, y, z), (ox, oy, oz, ow), (ax, ay, az) in self._moving:
             h = 0.5 * q[i]
             s = sin(h)
             c = cos(h)
             bx, by, bz = ax * s, ay * s, az * s
-            args += (sec, nsec, parent, child, *xyz,
-                     ow * bx + ox * c + oy * bz - oz * by,
-                     ow * by - ox * bz + oy * c + oz * bx,
-                     ow * bz + ox * by - oy * bx + oz * c,
-                     ow * c - ox * bx - oy * by - oz * bz)
-        return self._pack(*args)
+            poses.append((x, y, z,
+                          ow * bx + ox * c + oy * bz - oz * by,
+                          ow * by - ox * bz + oy * c + oz * bx,
+                          ow * bz + ox * by - oy * bx + oz * c,
+                          ow * c - ox * bx - oy * by - oz * bz))
+        return self._tf.encode_poses(stamp_ns, poses)
 
     def tf_static(self, stamp_ns: int = 0) -> bytes:
         return self._static.encode(stamp_ns, self._static_frames)
