@@ -21,5 +21,8 @@ tsmc_recorder:
     derive_tf: true        # write /tf (from /joint_states), /tf_static and /robot_description
     scheduling: normal     # normal | idle (SCHED_IDLE: runs on what a realtime loop leaves of the
                            # cores; tsmc experiment and the launch file pick it in realtime) | nice
-    intake: tap            # tap (a 10 ms batch taken from the subscriptions, no callback per
-                           # message: the cheaper) | callbacks (one executor callback per message)
+    intake: tap            # tap (a batch taken from the subscriptions every tap_period, no
+                           # callback per message: the cheaper) | callbacks (one per message)
+    tap_period: 0.020      # s between the recorder's wakes (its one timer: the tap, the match
+                           # check, the parameter reader), in (0, 1]; measured: 10 ms cost more
+                           # CPU, 40 ms more deadline misses of a realtime loop beside it

@@ -65,6 +65,10 @@ EXPECTED_ROWS = [
     ('4', 'lever: the same, realtime miss rate - bare miss rate'),
     ('4', 'lever: the same, recorder CPU (share of one core)'),
     ('4', 'realtime: driver overruns (samples it sent late itself: its own stalls)'),
+    ('4', 'lever: the recorder waking every 10 ms (tap_period:=0.01, the previous default): '
+          'realtime deadline-miss rate'),
+    ('4', 'lever: the same, realtime miss rate - bare miss rate (tap period)'),
+    ('4', 'lever: the same, recorder CPU (share of one core, tap period)'),
     ('4', 'lever: driver and controller pinned apart, each to a core of its own '
           '(cpu_affinity:=0 and 1; the recorder is not pinned): realtime deadline-miss rate'),
     ('4', 'lever: the same, realtime miss rate - bare miss rate (pinned)'),
@@ -127,7 +131,7 @@ def test_bench_quick_writes_full_table(tmp_path: Path, ros_env: dict[str, str]) 
     work = tmp_path / 'work'
     proc = subprocess.run(tsmc_cmd('bench', '--quick', '--out', str(out), '--workdir', str(work),
                                    '--domain-id', ros_env['ROS_DOMAIN_ID']),
-                          env=ros_env, capture_output=True, text=True, timeout=150)
+                          env=ros_env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     text = out.read_text()
     assert text.strip() in proc.stdout              # the table printed is the one written

@@ -127,7 +127,9 @@ def _read_back(b: Path) -> list[Any]:
 
 def test_round_trip_and_sigint(tmp_path: Path, ros_env: dict[str, str], ros_context: Any) -> None:
     out = tmp_path / 'run'
-    with recording(out, ros_env, ros_context, '-p', 'scheduling:=idle') as (rec, lines, pub):
+    # a long tap_period: each take holds hundreds of messages of every topic
+    with recording(out, ros_env, ros_context, '-p', 'scheduling:=idle',
+                   '-p', 'tap_period:=0.25') as (rec, lines, pub):
         n = pub.publish(0, 1500)
         pub.spin(15.0, lambda: pub.counts.get(f'count {topics.CURRENT_CMD}') == n and
                  pub.counts.get(f'count {topics.JOINT_STATES}') == n)
@@ -155,6 +157,7 @@ def test_round_trip_and_sigint(tmp_path: Path, ros_env: dict[str, str], ros_cont
     # a thread started after the demotion inherited it (checked above): the count is of before
     # the tap (the default): each message's log time is its reception stamp, in order
     assert meta['recorder_intake'] == 'tap'
+    assert float(meta['recorder_tap_period']) == 0.25
     with open(bag.bag_files(out)[0], 'rb') as f:
         logs = [m.log_time for _, _, m in make_reader(f).iter_messages(
             topics=[topics.JOINT_STATES], log_time_order=False)]

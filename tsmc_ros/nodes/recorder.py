@@ -3,13 +3,14 @@
 Subscriptions are ``raw=True``: the serialized CDR bytes are written as received (no
 deserialize/serialize round trip). The intake (parameter ``intake``) is a *tap* by default: the
 subscriptions belong to a hidden node (``_tsmc_recorder_tap``) that no executor spins, so a
-message costs the recorder no executor callback; a 10 ms timer takes what each subscription's
-history holds (depth ``topics.DEPTH_REPAIR``), orders the batch by reception time and writes it,
-log time = the middleware's reception stamp (kept increasing along each topic). With ``intake:
-callbacks`` each message is one executor callback (log time = the callback's clock), as before;
-``tsmc bench`` measures both. A topic's MCAP channel is created at its first message, when the
-publishers are known, with their offered QoS (as rosbag2 does on discovery); topics that never
-publish get a channel at close, so ``metadata.yaml`` and the MCAP channels always agree.
+message costs the recorder no executor callback; a timer (``tap_period``, 20 ms) takes what
+each subscription's history holds (depth ``topics.DEPTH_REPAIR``), orders the batch by
+reception time and writes it, log time = the middleware's reception stamp (kept increasing
+along each topic). With ``intake: callbacks`` each message is one executor callback (log time =
+the callback's clock), as before; ``tsmc bench`` measures both. A topic's MCAP channel is
+created at its first message, when the publishers are known, with their offered QoS (as rosbag2
+does on discovery); topics that never publish get a channel at close, so ``metadata.yaml`` and
+the MCAP channels always agree.
 
 When every subscription exists it prints exactly one line on stdout::
 
@@ -39,7 +40,8 @@ param_delay, param_timeout, urdf, derive_tf (``/tf`` derived from ``/joint_state
 leaves of the cores, which ``tsmc experiment --mode realtime`` and the launch file's
 ``mode:=realtime`` choose; ``nice``: nice +10. Measured in docs/BENCHMARKS.md. Not in lockstep,
 where the loop takes what the cores give and an idle recorder falls behind; the loss accounting
-proves what it kept).
+proves what it kept), intake, tap_period (s between the recorder's wakes, its one timer; stored
+as the bag's ``recorder_tap_period``).
 """
 from __future__ import annotations
 
@@ -105,10 +107,11 @@ ANNOUNCED = 'published '        # /diagnostics key prefix: ``published <topic>``
 PARAMETERS = ('output', 'overwrite', 'topics', 'run_name', 'controller_type', 'seed',
               'metadata_json', 'split_size_mb', 'split_duration', 'compression', 'chunk_size',
               'nominal_period', 'param_delay', 'param_timeout', 'arm', 'urdf', 'derive_tf',
-              'scheduling', 'intake')
+              'scheduling', 'intake', 'tap_period')
 INTAKES = ('tap', 'callbacks')
-# the tap's period: measured, 2 ms batches cost more CPU, 30 ms ones more loop misses
-TAP_PERIOD_S = 0.010     # the tap's batch: ~80 messages at 8 topics x 1 kHz, far below the depth
+# tap_period's bound: a history (topics.DEPTH_REPAIR messages, 10 s at 1 kHz) must never fill
+# between two takes, however long a stall
+TAP_PERIOD_MAX_S = 1.0
 _TWO = inspect.Signature([inspect.Parameter(n, inspect.Parameter.POSITIONAL_ONLY)
                           for n in ('msg', 'info')])
 
@@ -172,6 +175,10 @@ class Recorder(Node):
         self.intake = str(g('intake').value)
         if self.intake not in INTAKES:
             raise TsmcError(f'intake must be one of {", ".join(INTAKES)}, got {self.intake!r}')
+        self.tap_period = float(g('tap_period').value)
+        if not 0.0 < self.tap_period <= TAP_PERIOD_MAX_S:
+            raise TsmcError(f'tap_period must be in (0, {TAP_PERIOD_MAX_S:g}] s, got '
+                            f'{self.tap_period:g}')
         self.period_ns = int(round(g('nominal_period').value * 1e9))
         self.param_timeout = float(g('param_timeout').value)
         names = list(g('topics').value or topics.PACKAGE_TOPICS)     # [] = all of the package's
@@ -200,7 +207,8 @@ class Recorder(Node):
         self.meta: dict[str, Any] = {
             'controller_type': g('controller_type').value, 'run_name': g('run_name').value,
             'seed': int(g('seed').value), 'package_version': tsmc_ros.__version__,
-            'recorder': 'tsmc_ros.nodes.recorder', 'recorder_intake': self.intake, **extra}
+            'recorder': 'tsmc_ros.nodes.recorder', 'recorder_intake': self.intake,
+            'recorder_tap_period': self.tap_period, **extra}
         self.params: dict[str, dict[str, Any]] = {}
         self._pending: dict[str, dict[str, Any]] = {}
         self._param_deadline = 0.0
@@ -231,7 +239,6 @@ class Recorder(Node):
                     self._tap.remove_waitable(h)
                     self.add_waitable(h)
             self.subs.append(sub)
-        self._ticks = 0
         # Publishers present now have an unrecorded past; one appearing later must be recorded
         # from its first message (its head counts as loss otherwise).
         self._known = {t: {bytes(p.endpoint_gid) for p in self.get_publishers_info_by_topic(t)}
@@ -244,20 +251,20 @@ class Recorder(Node):
         # starts the driver only once the recorder is matched to every controller topic, since
         # graph discovery can run ahead of endpoint matching by a second here.
         self.matched: dict[str, int] = {t: 0 for t in self.types}
-        # One timer: the tap every 10 ms, the match check every 20 ms, the parameter reader
-        # every 50 ms. Measured at 7 topics x 1 kHz, six pairs alternating: three timers of
-        # their own (170 wakes a second) cost the recorder 16.6 % of a core, one 15.1 %.
-        self.create_timer(TAP_PERIOD_S, self._tick)
+        # One timer (tap_period): the tap, the match check and the parameter reader. A wake
+        # costs the recorder ~0.2 ms of CPU here, more than the messages it then takes (at 7
+        # topics x 1 kHz: three timers of their own at 10, 20 and 50 ms 16.6 % of a core, one
+        # at 10 ms 15.1 %, at 20 ms 12.8 %, at 40 ms 10.1 %; 40 ms batches raised the misses of a
+        # realtime loop beside it, 20 ms ones did not move them: docs/BENCHMARKS.md).
+        self.create_timer(self.tap_period, self._tick)
         self.t_start = time.monotonic()
 
     def _tick(self) -> None:
-        """The recorder's one timer (TAP_PERIOD_S): the tap, then the slower housekeeping."""
+        """The recorder's one timer (``tap_period``): the tap, then the housekeeping."""
         if self._tap is not None:
             self.take()
-        self._ticks = k = self._ticks + 1
-        if k % 2 == 0:
-            self._check_matched()
-        if k % 5 == 0 and self._pending:
+        self._check_matched()
+        if self._pending:
             self._param_step()
 
     def _check_matched(self) -> None:
@@ -486,9 +493,9 @@ class Recorder(Node):
     def collect_parameters(self, executor: Any, timeout: float | None = None) -> None:
         """Read every other node's parameters (list_parameters, then get_parameters).
 
-        A small state machine stepped by a 50 ms timer, so nothing blocks the message path: a
-        new service client is only usable once discovery matched it. With ``executor`` (at
-        shutdown) spin it until done or ``param_timeout`` elapsed."""
+        A small state machine stepped by the recorder's timer, so nothing blocks the message
+        path: a new service client is only usable once discovery matched it. With ``executor``
+        (at shutdown) spin it until done or ``param_timeout`` elapsed."""
         timeout = self.param_timeout if timeout is None else timeout
         for name, ns in self.get_node_names_and_namespaces():
             full = ns.rstrip('/') + '/' + name

@@ -12,10 +12,14 @@ from tsmc_ros.tools.bench.common import BenchConfig, BenchError, Runner, check, 
 from tsmc_ros.tools.bench.driver import ctrl_args, driver_params, driver_result
 from tsmc_ros.tools.bench.stats import Rep, Row, column, jitter_us
 
+# the lever's row: the recorder's tap_period before the default became 20 ms
+TAP_LEVER_S = 0.010
+
 
 def measure(runner: Runner, r: int, priority: int = 0, scheduling: str = '',
             gc_freeze: bool = True, intake: str = '', composed: bool = False,
-            timer_slack_ns: int = 0, pinned: tuple[int, int] | None = None) -> dict[str, Any]:
+            timer_slack_ns: int = 0, pinned: tuple[int, int] | None = None,
+            tap_period: float = 0.0) -> dict[str, Any]:
     """Driver (realtime), controller and recorder; ``priority`` > 0: driver and controller
     with ``sched_priority:=priority``; ``scheduling``: the recorder's (empty: what a realtime
     run gives it, idle, as tsmc experiment does; ``normal``: the lever's row, as before);
@@ -24,7 +28,7 @@ def measure(runner: Runner, r: int, priority: int = 0, scheduling: str = '',
     ``composed``: driver and controller in one process (``tsmc composed``);
     ``timer_slack_ns``: driver's and controller's (0: their default, the platform's);
     ``pinned``: the CPUs of driver and controller (``cpu_affinity``; None: not pinned, the
-    default; the recorder is never pinned)."""
+    default; the recorder is never pinned); ``tap_period``: the recorder's (0: its default)."""
     from tsmc_ros.nodes.node_cli import recorder_scheduling
     from tsmc_ros.nodes.recorder import READY_TEXT
 
@@ -36,7 +40,9 @@ def measure(runner: Runner, r: int, priority: int = 0, scheduling: str = '',
         (intake, f'_{intake}', f', recorder intake {intake}'),
         (timer_slack_ns, f'_slack{timer_slack_ns}', f', timer slack {timer_slack_ns} ns'),
         (composed, '_composed', ', composed'),
-        (pinned, '_pinned', f', pinned to CPUs {pinned}')) if on]
+        (pinned, '_pinned', f', pinned to CPUs {pinned}'),
+        (tap_period, f'_tap{tap_period * 1e3:g}ms', f', recorder tap_period {tap_period:g} s'))
+        if on]
     tail = ''.join(suffix for suffix, _ in variant)
     bag = runner.workdir / f'realtime_bag_p{priority}_{r}{tail}'
     res = runner.workdir / f'realtime_p{priority}_{r}{tail}.json'
@@ -51,7 +57,9 @@ def measure(runner: Runner, r: int, priority: int = 0, scheduling: str = '',
                                     '-p', 'overwrite:=true', '-p', 'run_name:=bench',
                                     '-p', 'controller_type:=tsmc',
                                     '-p', f'scheduling:={scheduling}',
-                                    *(['-p', f'intake:={intake}'] if intake else [])])
+                                    *(['-p', f'intake:={intake}'] if intake else []),
+                                    *(['-p', f'tap_period:={tap_period!r}'] if tap_period
+                                      else [])])
     ctrl = drv = None
     samples: list[tuple[float, float, float, float]] = []   # wall, cpu rec, ctrl, drv
     try:
@@ -170,6 +178,8 @@ def rows(reps: list[Rep], cfg: BenchConfig) -> list[Row]:
             col(lambda r: r['realtime_composed']['rec_drops']), '0', lambda v: v == 0, '.0f'),
         Row('4', 'realtime composed: recorder CPU (share of one core)', '%',
             col(lambda r: 100 * r['realtime_composed']['cpu_share']['recorder']), fmt='.1f'),
+        *_lever_rows(reps, 'realtime_tap', f'the recorder waking every {TAP_LEVER_S * 1e3:g} ms '
+                     f'(tap_period:={TAP_LEVER_S:g}, the previous default)', 'tap period'),
         *_lever_rows(reps, 'realtime_rec_callbacks', 'the recorder taking each message in an '
                      'executor callback (intake:=callbacks, as before the tap)', 'callbacks'),
         Row('4', 'realtime: driver overruns (samples it sent late itself: its own stalls)', '',

@@ -272,7 +272,20 @@ FIXES = [
     '2.86, 2.93 against 4.97, 4.25, 3.61 us per message. Live it did not show: against a '
     'publisher of 7 topics at 1 kHz (no driver, no controller), five runs alternating, the '
     'recorder took 15.6 % (13.6-17.3) of a core against 14.8 % (13.4-16.1) before, and a '
-    'process that only takes those messages (no package code) 9.6 % (7.9-10.0).', '']
+    'process that only takes those messages (no package code) 9.6 % (7.9-10.0).',
+    '- what the recorder\'s CPU goes into is mostly its wakes, not its messages: each costs '
+    '~0.2 ms here (the vCPU halts between them and the batch starts cold, as the driver\'s '
+    'steps do). It had three timers (the tap every 10 ms, the match check every 20 ms, the '
+    'parameter reader every 50 ms); it now has one, `tap_period`, that does all three. Against '
+    'the 7-topic publisher, six pairs alternating (2026-12-25): 15.1 % (13.4-15.8) of a core '
+    'against 16.6 % (14.4-18.3), lower in every pair. Then the period: four runs of each, '
+    'alternating, 10 / 20 / 40 ms: 15.8, 12.8, 10.1 % (the take-only process 9.4 % at 10 ms, '
+    '6.7 % at 40 ms). Beside a 30 s realtime run (separate processes, the recorder idle), four '
+    'pairs alternating: 40 ms against 10 ms raised the loop\'s misses in every pair (median '
+    '30.6 against 12.9 %, the bare loop 0.7-15 % that half hour); 20 ms against 10 ms moved '
+    'them both ways (8.0 against 8.6 %) and took the recorder from 16.6 to 13.5 % of a core, '
+    'lower in every pair, 0 lost. 20 ms is the default; the suite measures 10 ms on its own '
+    'row.', '']
 
 
 def busy_text(med: dict[str, float]) -> str:
@@ -373,7 +386,7 @@ def limits(rows: list[Row], busy: float, steal: float = math.nan) -> list[str]:
     if missed('recorder: drops (all package topics, 1 kHz)'):
         out.append(
             '- (5) recorder drops: messages published by the driver that the bag lacks; at 1 kHz '
-            'with 10 topics the recorder takes ~8 k messages/s, in 10 ms batches.')
+            'with 10 topics the recorder takes ~8 k messages/s, in 20 ms batches (tap_period).')
     if missed('recorder: CPU share of one core'):
         cpu = med['recorder: CPU share of one core']
         out.append(
@@ -384,7 +397,10 @@ def limits(rows: list[Row], busy: float, steal: float = math.nan) -> list[str]:
             'package code, takes 9.6 % (7.9-10.0, five runs), the recorder on the same publisher '
             '15.6 % (runs alternating): the package\'s work per message (accounting, /tf, MCAP '
             'record, compression; ~3 us timed on a bag\'s messages without DDS, 2 points at '
-            '7000 messages/s) costs about three times that live, ~6 points. Below ~11 % needs a reader that is not rclpy.')
+            '7000 messages/s) costs about three times that live, ~6 points; a wake costs '
+            '~0.2 ms whatever it takes, so the tap_period trades CPU for batch length, and 40 ms '
+            'batches doubled the misses beside them. Below ~11 % needs a reader that is not '
+            'rclpy.')
     if missed('metrics: JointState messages decoded per second'):
         out.append('- (7) metrics: chunk scanning is a Python loop over every record (all topics '
                    'of the bag); decoding is column-wise numpy.')

@@ -66,6 +66,10 @@ class Bench:
             rep['realtime_composed'] = realtime.measure(rn, r, composed=True)
             self.log('  the same with the recorder taking messages in callbacks (the lever, off)')
             rep['realtime_rec_callbacks'] = realtime.measure(rn, r, intake='callbacks')
+            tap_ms = realtime.TAP_LEVER_S * 1e3
+            self.log(f'  the same with the recorder waking every {tap_ms:g} ms (tap_period, '
+                     'a lever, off)')
+            rep['realtime_tap'] = realtime.measure(rn, r, tap_period=realtime.TAP_LEVER_S)
             self.log('  the same with the recorder at normal scheduling (the lever, off)')
             rep['realtime_rec_normal'] = realtime.measure(rn, r, scheduling='normal')
             cpus = sorted(os.sched_getaffinity(0))
