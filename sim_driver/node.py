@@ -164,8 +164,9 @@ class SimDriver(Node):
         for name, default in PlantParams(arm=str(arm or DEFAULT_ARM)).to_dict().items():
             if name not in values:
                 values[name] = self.declare_parameter(name, default, dyn).value
+        # rclpy's own (use_sim_time, start_type_description_service) are declared by now
         unknown = sorted(k for k in self._parameter_overrides
-                         if k not in values and k != 'use_sim_time'
+                         if k not in values and not self.has_parameter(k)
                          and not k.startswith('qos_overrides.'))
         if unknown:
             raise ParameterError(f'unknown sim_driver parameter(s) {unknown}; known: {sorted(values)}')

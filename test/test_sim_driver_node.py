@@ -387,6 +387,34 @@ def test_bad_parameters_exit_with_a_clear_error(ros_env: dict[str, str], param: 
     assert message in out, out
 
 
+def test_rclpy_node_parameters_are_not_unknown(ros_context: Any, ros_env: dict[str, str]
+                                              ) -> None:
+    """A parameter every Jazzy node has (start_type_description_service) is accepted and takes
+    effect: the driver runs without its type description service, its own services stay."""
+    proc = driver(ros_env, 'start_type_description_service:=false', 'mode:=realtime',
+                  'wait_for_subscribers:=0', 'duration:=6.0')
+    node = rclpy.create_node('service_lister', context=ros_context)
+    names: set[str] = set()
+    try:
+        end = time.monotonic() + 30.0
+        while f'/{topics.DRIVER_NODE}/reset' not in names and time.monotonic() < end \
+                and proc.poll() is None:
+            time.sleep(0.2)
+            try:
+                names = {n for n, _ in node.get_service_names_and_types_by_node(
+                    topics.DRIVER_NODE, '/')}
+            except rclpy.node.NodeNameNonExistentError:    # not discovered yet
+                pass
+        out = proc.communicate(timeout=60)[0]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        node.destroy_node()
+    assert proc.returncode == 0, out
+    assert f'/{topics.DRIVER_NODE}/reset' in names, (names, out)
+    assert f'/{topics.DRIVER_NODE}/get_type_description' not in names, names
+
+
 def test_divergence_stops_the_driver_with_an_error(ros_context: Any, ros_env: dict[str, str]
                                                    ) -> None:
     c = Controller(ros_context, lambda k: [(NAMES, [1e308, 0.0, 0.0], -1)])
