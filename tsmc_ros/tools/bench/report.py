@@ -285,7 +285,20 @@ FIXES = [
     '30.6 against 12.9 %, the bare loop 0.7-15 % that half hour); 20 ms against 10 ms moved '
     'them both ways (8.0 against 8.6 %) and took the recorder from 16.6 to 13.5 % of a core, '
     'lower in every pair, 0 lost. 20 ms is the default; the suite measures 10 ms on its own '
-    'row.', '']
+    'row.',
+    '- tried and not kept (2026-12-25, a quiet VM: the suite\'s bare loop missed 0.007-0.09 % '
+    'that hour; 20 s realtime runs, separate processes beside the recorder, three pairs '
+    'alternating): the driver polling '
+    'its command subscription for up to 0.8 ms after each sample instead of blocking (as '
+    'lockstep_busy_wait does in lockstep): misses 7.9, 9.1, 8.0 % against 2.0, 1.7, 2.1 %, worse '
+    'in every pair (the poll holds a core the controller and the middleware threads need); a '
+    '0.1 ms EEVDF slice for every thread of driver and controller (`sched_setattr` with '
+    'sched_runtime, allowed without privileges; 1.4 ms by default here): 4.1, 4.8, 2.3 against '
+    '2.0, 5.3, 2.8 %; the parameter services, /rosout and the type description service off on '
+    'both nodes: 2.2, 6.6, 3.9 against 4.9, 4.5, 4.0 %. These two moved the misses both ways, '
+    'and the recorder reads the controller\'s parameters through those services. What '
+    'did remove them in that hour was SCHED_FIFO (item 4: 0.32 pp above the bare loop, against '
+    '3.39 pp at normal scheduling).', '']
 
 
 def busy_text(med: dict[str, float]) -> str:
