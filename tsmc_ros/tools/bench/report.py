@@ -344,6 +344,16 @@ def limits(rows: list[Row], busy: float, steal: float = math.nan) -> list[str]:
                  f'({fifo_gap:.2f} pp). ' if fifo_gap <= 1.0 else
                  f'SCHED_FIFO (sched_priority) did not remove it in this run ({fifo_gap:.2f} pp '
                  'above its own bare loop). ') if fifo_gap == fifo_gap else ''
+    # measured once (not per run): where the loop's time goes at normal scheduling
+    runqueue = ('Where it goes (run-queue wait per thread from /proc/<pid>/task/<tid>/schedstat, '
+                'one 20 s run each, 2026-12-25): at normal scheduling the controller\'s Python '
+                'thread waited on a run queue for 11.1 % of the run (63 us per wake) and the '
+                'driver\'s for 4.4 % (17 us); with SCHED_FIFO 0.7 % (7 us) and 1.3 % (7 us). '
+                'Fast DDS\'s event thread wakes 2-3 k times a second in each loop process, but '
+                'demoted to SCHED_IDLE it lowered the misses within their spread (4.7, 2.7, 1.8 '
+                'against 5.3, 2.8, 3.2 %, pairs alternating), and the guest polling 200 us '
+                'before it halts an idle vCPU (a machine setting) gave 1.6 and 1.7 % (2.0-5.3 % '
+                'without, that hour): neither accounts for the wait. ')
     if missed('lockstep / ping-pong ceiling'):
         rtt = med.get('ping-pong (CDR bytes) round trip p50', math.nan)
         first = med.get('lockstep step, first part: sample out -> its command in (median)',
@@ -388,7 +398,7 @@ def limits(rows: list[Row], busy: float, steal: float = math.nan) -> list[str]:
                 'driver, the controller or the recorder (which shares the 2 cores) plus the '
                 'response time (sample out -> command in) exceeds 0.8 ms, so its miss rate '
                 'includes the tail of the bare loop\'s jitter below 0.8 ms. '
-                + (fifo_text if not prefix else '') + stalls + load)
+                + (fifo_text + runqueue if not prefix else '') + stalls + load)
     if missed('realtime composed miss rate - bare miss rate'):
         gap = med['realtime composed miss rate - bare miss rate']
         out.append(
