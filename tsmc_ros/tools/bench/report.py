@@ -353,7 +353,17 @@ def limits(rows: list[Row], busy: float, steal: float = math.nan) -> list[str]:
                 'demoted to SCHED_IDLE it lowered the misses within their spread (4.7, 2.7, 1.8 '
                 'against 5.3, 2.8, 3.2 %, pairs alternating), and the guest polling 200 us '
                 'before it halts an idle vCPU (a machine setting) gave 1.6 and 1.7 % (2.0-5.3 % '
-                'without, that hour): neither accounts for the wait. ')
+                'without, that hour): neither accounts for the wait. A scheduler trace (perf, '
+                'sched_switch and sched_wakeup over 3 s of a run) shows where: each Python '
+                'thread is woken onto the CPU where the other\'s Python thread or its own '
+                'receive thread is running (the controller\'s in 878 and 938 of 3098 wakes, '
+                '29 and 21 us on average), often while the other vCPU is idle (this guest\'s '
+                'kernel command line carries `sched_vcpu_pack=15` and `preempt=none`: by its '
+                'name a placement that packs threads onto few vCPUs). Pinning only the loop\'s Python thread '
+                '(the driver\'s to CPU 0, the controller\'s to CPU 1, the middleware threads '
+                'free; a test build, not a parameter yet) lowered the misses in each of three '
+                'pairs (1.45, 1.38, 0.73 against 1.82, 2.21, 2.22 %); `cpu_affinity` pins every '
+                'thread of the process and did not help. ')
     if missed('lockstep / ping-pong ceiling'):
         rtt = med.get('ping-pong (CDR bytes) round trip p50', math.nan)
         first = med.get('lockstep step, first part: sample out -> its command in (median)',
