@@ -185,8 +185,14 @@ def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, obje
              '--no-dashboard', '--dashboard-address', '127.0.0.1:0',
              '--scheduler-file', str(sched_file)],
             env=env, stdout=logs[0], stderr=subprocess.STDOUT))
-        _wait(sched_file.exists, 60, 'the scheduler file')
-        address = json.loads(sched_file.read_text())['address']
+        def scheduler_address() -> str | None:
+            # dask writes the file in place: it exists (empty or partial) before it is whole
+            try:
+                return str(json.loads(sched_file.read_text())['address'])
+            except (OSError, ValueError, KeyError):
+                return None
+        _wait(lambda: scheduler_address() is not None, 60, 'the scheduler file')
+        address = scheduler_address()
         for i in (1, 2):
             procs.append(subprocess.Popen(
                 [sys.executable, '-m', 'dask', 'worker', address, '--nthreads', '1',
