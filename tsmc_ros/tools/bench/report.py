@@ -286,19 +286,40 @@ FIXES = [
     'them both ways (8.0 against 8.6 %) and took the recorder from 16.6 to 13.5 % of a core, '
     'lower in every pair, 0 lost. 20 ms is the default; the suite measures 10 ms on its own '
     'row.',
-    '- tried and not kept (2026-12-25, a quiet VM: the suite\'s bare loop missed 0.007-0.09 % '
+    "- tried and not kept (2026-12-25, a quiet VM: the suite's bare loop missed 0.007-0.09 % "
     'that hour; 20 s realtime runs, separate processes beside the recorder, three pairs '
-    'alternating): the driver polling '
-    'its command subscription for up to 0.8 ms after each sample instead of blocking (as '
-    'lockstep_busy_wait does in lockstep): misses 7.9, 9.1, 8.0 % against 2.0, 1.7, 2.1 %, worse '
-    'in every pair (the poll holds a core the controller and the middleware threads need); a '
-    '0.1 ms EEVDF slice for every thread of driver and controller (`sched_setattr` with '
-    'sched_runtime, allowed without privileges; 1.4 ms by default here): 4.1, 4.8, 2.3 against '
-    '2.0, 5.3, 2.8 %; the parameter services, /rosout and the type description service off on '
-    'both nodes: 2.2, 6.6, 3.9 against 4.9, 4.5, 4.0 %. These two moved the misses both ways, '
-    'and the recorder reads the controller\'s parameters through those services. What '
-    'did remove them in that hour was SCHED_FIFO (item 4: 0.32 pp above the bare loop, against '
-    '3.39 pp at normal scheduling).', '']
+    'alternating): the driver polling its command subscription for up to 0.8 ms after each '
+    'sample instead of blocking (as lockstep_busy_wait does in lockstep): misses 7.9, 9.1, '
+    '8.0 % against 2.0, 1.7, 2.1 %, worse in every pair (the poll holds a core the controller '
+    'and the middleware threads need); a 0.1 ms EEVDF slice for every thread of driver and '
+    'controller (`sched_setattr` with sched_runtime, allowed without privileges; 1.4 ms by '
+    'default here): 4.1, 4.8, 2.3 against 2.0, 5.3, 2.8 %; the parameter services, /rosout and '
+    'the type description service off on both nodes: 2.2, 6.6, 3.9 against 4.9, 4.5, 4.0 %. '
+    "These two moved the misses both ways, and the recorder reads the controller's parameters "
+    'through those services. What did remove them in that hour was SCHED_FIFO (item 4: 0.32 pp '
+    'above the bare loop, against 3.39 pp at normal scheduling).', '']
+
+
+# measured once, not per run: where the realtime loop's time goes at normal scheduling (the
+# limits line of item 4 appends it)
+RUNQUEUE = (
+    'Where it goes (run-queue wait per thread from /proc/<pid>/task/<tid>/schedstat, one 20 s '
+    "run each, 2026-12-25): at normal scheduling the controller's Python thread waited on a run "
+    "queue for 11.1 % of the run (63 us per wake) and the driver's for 4.4 % (17 us); with "
+    "SCHED_FIFO 0.7 % (7 us) and 1.3 % (7 us). Fast DDS's event thread wakes 2-3 k times a "
+    'second in each loop process, but demoted to SCHED_IDLE it lowered the misses within their '
+    'spread (4.7, 2.7, 1.8 against 5.3, 2.8, 3.2 %, pairs alternating), and the guest polling '
+    '200 us before it halts an idle vCPU (a machine setting) gave 1.6 and 1.7 % (2.0-5.3 % '
+    'without, that hour): neither accounts for the wait. A scheduler trace (perf, sched_switch '
+    'and sched_wakeup over 3 s of a run) shows where: each Python thread is woken onto the CPU '
+    "where the other's Python thread or its own receive thread is running (the controller's in "
+    '878 and 938 of 3098 wakes, 29 and 21 us on average), often while the other vCPU is idle '
+    "(this guest's kernel command line carries `sched_vcpu_pack=15` and `preempt=none`: by its "
+    "name a placement that packs threads onto few vCPUs). Pinning only the loop's Python thread "
+    "(the driver's to CPU 0, the controller's to CPU 1, the middleware threads free; a test "
+    'build, not a parameter yet) lowered the misses in each of three pairs (1.45, 1.38, 0.73 '
+    'against 1.82, 2.21, 2.22 %); `cpu_affinity` pins every thread of the process and did not '
+    'help. ')
 
 
 def busy_text(med: dict[str, float]) -> str:
@@ -344,26 +365,6 @@ def limits(rows: list[Row], busy: float, steal: float = math.nan) -> list[str]:
                  f'({fifo_gap:.2f} pp). ' if fifo_gap <= 1.0 else
                  f'SCHED_FIFO (sched_priority) did not remove it in this run ({fifo_gap:.2f} pp '
                  'above its own bare loop). ') if fifo_gap == fifo_gap else ''
-    # measured once (not per run): where the loop's time goes at normal scheduling
-    runqueue = ('Where it goes (run-queue wait per thread from /proc/<pid>/task/<tid>/schedstat, '
-                'one 20 s run each, 2026-12-25): at normal scheduling the controller\'s Python '
-                'thread waited on a run queue for 11.1 % of the run (63 us per wake) and the '
-                'driver\'s for 4.4 % (17 us); with SCHED_FIFO 0.7 % (7 us) and 1.3 % (7 us). '
-                'Fast DDS\'s event thread wakes 2-3 k times a second in each loop process, but '
-                'demoted to SCHED_IDLE it lowered the misses within their spread (4.7, 2.7, 1.8 '
-                'against 5.3, 2.8, 3.2 %, pairs alternating), and the guest polling 200 us '
-                'before it halts an idle vCPU (a machine setting) gave 1.6 and 1.7 % (2.0-5.3 % '
-                'without, that hour): neither accounts for the wait. A scheduler trace (perf, '
-                'sched_switch and sched_wakeup over 3 s of a run) shows where: each Python '
-                'thread is woken onto the CPU where the other\'s Python thread or its own '
-                'receive thread is running (the controller\'s in 878 and 938 of 3098 wakes, '
-                '29 and 21 us on average), often while the other vCPU is idle (this guest\'s '
-                'kernel command line carries `sched_vcpu_pack=15` and `preempt=none`: by its '
-                'name a placement that packs threads onto few vCPUs). Pinning only the loop\'s Python thread '
-                '(the driver\'s to CPU 0, the controller\'s to CPU 1, the middleware threads '
-                'free; a test build, not a parameter yet) lowered the misses in each of three '
-                'pairs (1.45, 1.38, 0.73 against 1.82, 2.21, 2.22 %); `cpu_affinity` pins every '
-                'thread of the process and did not help. ')
     if missed('lockstep / ping-pong ceiling'):
         rtt = med.get('ping-pong (CDR bytes) round trip p50', math.nan)
         first = med.get('lockstep step, first part: sample out -> its command in (median)',
@@ -408,7 +409,7 @@ def limits(rows: list[Row], busy: float, steal: float = math.nan) -> list[str]:
                 'driver, the controller or the recorder (which shares the 2 cores) plus the '
                 'response time (sample out -> command in) exceeds 0.8 ms, so its miss rate '
                 'includes the tail of the bare loop\'s jitter below 0.8 ms. '
-                + (fifo_text + runqueue if not prefix else '') + stalls + load)
+                + (fifo_text + RUNQUEUE if not prefix else '') + stalls + load)
     if missed('realtime composed miss rate - bare miss rate'):
         gap = med['realtime composed miss rate - bare miss rate']
         out.append(
